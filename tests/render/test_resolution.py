@@ -97,12 +97,14 @@ def test_work_model_counts_the_circle(method):
 
 
 def test_upsampling_blur_kernel_by_hand(gl, method):
-    # One low-resolution texel lit (scale 0.5: 128x72 -> 256x144), everything periphery. Target
-    # pixel x samples low-res coordinate u = (x + 0.5) / 2 - 0.5 at u - 1/2 and u + 1/2 with the
-    # bilinear tent; for the lit texel i that gives, for x = 2i-2 .. 2i+3:
-    #   x = 2i-2: u = i-1.25, taps i-1.75 (0), i-0.75 (0.25)        -> 0.125
-    #   x = 2i-1: u = i-0.75, taps i-1.25 (0), i-0.25 (0.75)        -> 0.375
-    #   x = 2i:   u = i-0.25, taps i-0.75 (0.25), i+0.25 (0.75)     -> 0.5   (and mirrored)
+    # One low-resolution texel i lit (scale 0.5: 128x72 -> 256x144). The blur (blur.frag) at low
+    # resolution: four bilinear taps at (+-1/2, +-1/2) texel = the binomial [1/4, 1/2, 1/4] per axis.
+    # Then one bilinear tap per target pixel x at low-resolution coordinate u = (x + 0.5) / 2 - 0.5
+    # of the blurred values b[i-1..i+1] = 1/4, 1/2, 1/4:
+    #   x = 2i-3: u = i-1.75, 1/4 of b[i-1]                    -> 1/16
+    #   x = 2i-2: u = i-1.25, 3/4 of b[i-1]                    -> 3/16
+    #   x = 2i-1: u = i-0.75, 3/4 b[i-1] + 1/4 b[i]            -> 5/16
+    #   x = 2i:   u = i-0.25, 1/4 b[i-1] + 3/4 b[i]            -> 7/16   (and mirrored to 2i+4)
     # and 0 elsewhere; the 2-D kernel is the outer product (sum 4 = 1/s^2: energy kept).
     ctx = gl
     lw, lh = method.low_size(0.5)
@@ -113,13 +115,32 @@ def test_upsampling_blur_kernel_by_hand(gl, method):
     low.filter = (ctx.LINEAR, ctx.LINEAR)
     low.repeat_x = low.repeat_y = False
     try:
-        far = FoveationLayout((-1000.0, -1000.0), 44.0, 12.0, SIZE)
-        out = method._composite(far, low, None, None, blur=True)
+        blurred = method._blur(low)
+        b = np.frombuffer(blurred.read(), np.float32).reshape(lh, lw, 4)[:, :, 0]
+        out = method._upsample(blurred)
         got = np.frombuffer(out.read(), np.float32).reshape(SIZE[1], SIZE[0], 4)[:, :, 0]  # GL rows
     finally:
         low.release()
-    k = np.array([0.125, 0.375, 0.5, 0.5, 0.375, 0.125])
+    want_b = np.zeros((lh, lw))
+    want_b[j - 1: j + 2, i - 1: i + 2] = np.outer([0.25, 0.5, 0.25], [0.25, 0.5, 0.25])
+    np.testing.assert_allclose(b, want_b, atol=2e-3)  # llvmpipe quantises bilinear weights to 8 bits
+    k = np.array([1, 3, 5, 7, 7, 5, 3, 1]) / 16
     want = np.zeros((SIZE[1], SIZE[0]))
-    want[2 * j - 2: 2 * j + 4, 2 * i - 2: 2 * i + 4] = np.outer(k, k)
-    np.testing.assert_allclose(got, want, atol=2e-3)  # llvmpipe quantises bilinear weights to 8 bits
+    want[2 * j - 3: 2 * j + 5, 2 * i - 3: 2 * i + 5] = np.outer(k, k)
+    np.testing.assert_allclose(got, want, atol=2e-3)
     assert got.sum() == pytest.approx(4.0, rel=1e-3)
+
+
+def test_inset_blend_follows_the_layout_weight(gl, method):
+    # The inset is drawn over the upsampled periphery with alpha = weight: in the border the
+    # foveated image is mix(peripheral, reference-like inset, w); check it against the two
+    # stored frames (the inset equals the reference there within the fovea tolerance).
+    ref = method.render(LAYOUT, "reference", "low")
+    per = method.render(LAYOUT, "peripheral", "low")
+    fov = method.render(LAYOUT, "foveated", "low")
+    w = LAYOUT.weight_map()[..., None]
+    border = (w[..., 0] > 0.05) & (w[..., 0] < 0.95)
+    assert border.sum() > 500
+    want = per + w * (ref - per)
+    d = np.abs(fov - want)[border]
+    assert d.mean() < 1e-4, d.mean()

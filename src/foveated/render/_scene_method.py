@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 from pathlib import Path
 
 from ..errors import FoveatedError
@@ -32,6 +33,18 @@ class SceneMethod(Method):
                               "mesh_height_m": float(mesh_height_m), "mesh_position_m": list(mesh_position_m),
                               "triangles": mesh.triangle_count, "parts": mesh.parts}
         self.renderer = DeferredRenderer(mesh, camera)
+
+    def passes(self, layout, variant: str, quality) -> list[tuple[str, Callable[[], object]]]:
+        """The frame's GPU passes in order, ``[(name, fn), ...]``: :meth:`draw` runs them all.
+
+        The profile benchmark (``benchmarks/render_profile_passes.py``) times each one with
+        ``ctx.finish()`` around it.
+        """
+        raise NotImplementedError
+
+    def draw(self, layout, variant: str, quality) -> None:
+        for _, fn in self.passes(layout, variant, quality):
+            fn()
 
     def parameters(self) -> dict:
         return {**self.scene_options, **self.renderer.parameters(), "size_px": list(self.size_px)}

@@ -1,11 +1,15 @@
 """Deferred shading of a triangle scene: camera, G-buffer, lighting (shared by the resolution and SSAO methods).
 
 G-buffer (one per size, cached): ``position`` RGBA32F (view-space xyz, ``w = 1`` on geometry),
-``normal`` RGBA32F (view-space unit normal), ``albedo`` RGBA16F (x: the material id), a
-32-bit depth texture. The lighting pass (``lighting.frag``) evaluates the procedural material
-(``material.glsl``) once per pixel (deferred texturing: overdraw does not multiply its cost)
-and turns it into linear RGB relative to the display's peak white, with an optional
-ambient-occlusion texture.
+``normal`` RGBA32F (view-space unit normal in xyz, the material id in w), a 32-bit depth
+texture: 36 bytes a pixel. Only ``position`` and the depth are cleared (``GBuffer.clear_fbo``):
+the lighting and SSAO passes read the normal only where ``position.w = 1``, so clearing it
+would be work nobody reads (it halves the clear: measured 30 -> 16 ms at 1920x1080 on
+llvmpipe). The material id shares the normal's texel rather than a third target because on
+llvmpipe a half-float target costs more to write than a float one. The lighting pass
+(``lighting.frag``) evaluates the procedural material (``material.glsl``) once per pixel
+(deferred texturing: overdraw does not multiply its cost) and turns it into linear RGB
+relative to the display's peak white, with an optional ambient-occlusion texture.
 
 The camera's vertical field of view is the display's (``Display.field_of_view_deg``), so one
 pixel subtends what it subtends on the real screen at the model's viewing distance; the
@@ -80,20 +84,26 @@ def read_rgb(texture) -> np.ndarray:
 
 
 class GBuffer:
-    """The G-buffer textures and framebuffer of one size (see the module docstring)."""
+    """The G-buffer textures and framebuffers of one size (see the module docstring)."""
 
     def __init__(self, ctx, size_px):
         self.size = tuple(size_px)
         self.position = ctx.texture(self.size, 4, dtype="f4")
         self.normal = ctx.texture(self.size, 4, dtype="f4")
-        self.albedo = ctx.texture(self.size, 4, dtype="f2")
         self.depth = ctx.depth_texture(self.size)
-        for t in (self.position, self.normal, self.albedo):
+        for t in (self.position, self.normal):
             t.filter = (ctx.NEAREST, ctx.NEAREST)
-        self.fbo = ctx.framebuffer([self.position, self.normal, self.albedo], self.depth)
+        self.fbo = ctx.framebuffer([self.position, self.normal], self.depth)
+        self.clear_fbo = ctx.framebuffer([self.position], self.depth)  # what a frame must clear
+
+    def clear(self, viewport=None):
+        """Clear the position (``w = 0``: no geometry) and the depth (1) inside ``viewport``."""
+        vp = viewport or (0, 0, *self.size)
+        self.clear_fbo.use()
+        self.clear_fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0, viewport=vp)
 
     def release(self):
-        for o in (self.fbo, self.position, self.normal, self.albedo, self.depth):
+        for o in (self.fbo, self.clear_fbo, self.position, self.normal, self.depth):
             o.release()
 
 
@@ -115,26 +125,28 @@ class DeferredRenderer:
         self.lighting = {ao: ctx.program(vertex_shader=fs, fragment_shader=shaders.load(
             "lighting.frag", NUM_LIGHTS=n, WITH_AO=ao)) for ao in (False, True)}
         self.lighting_vao = {ao: ctx.vertex_array(p, []) for ao, p in self.lighting.items()}
-        view = camera.view()
+        for prog in self.lighting.values():
+            self._set_lighting_uniforms(prog)
+        self.gbuffer_prog["u_view"].write(_mat(camera.view()))
+        self._gbuffers: dict[tuple[int, int], GBuffer] = {}
+        self._targets: dict[tuple, tuple] = {}
+
+    def _set_lighting_uniforms(self, prog) -> None:
+        view = self.camera.view()
         lp = np.array([(view @ np.array([*p, 1.0]))[:3] for p, _ in self.lights], np.float32)
         lc = np.array([c for _, c in self.lights], np.float32)
         sky_up = (view[:3, :3] @ np.array([0.0, 1.0, 0.0])).astype(np.float32)
-        for prog in self.lighting.values():
-            prog["u_light_pos"].write(lp.tobytes())
-            prog["u_light_color"].write(lc.tobytes())
-            prog["u_sky_up"].value = tuple(sky_up)
-            prog["u_ambient_sky"].value = AMBIENT_SKY
-            prog["u_ambient_ground"].value = AMBIENT_GROUND
-            prog["u_background"].value = BACKGROUND
-            prog["u_view_inv"].write(_mat(np.linalg.inv(view)))
-            prog["u_position"].value = 0
-            prog["u_normal"].value = 1
-            prog["u_albedo"].value = 2
-            if "u_ao" in prog:
-                prog["u_ao"].value = 3
-        self.gbuffer_prog["u_view"].write(_mat(view))
-        self._gbuffers: dict[tuple[int, int], GBuffer] = {}
-        self._targets: dict[tuple, tuple] = {}
+        prog["u_light_pos"].write(lp.tobytes())
+        prog["u_light_color"].write(lc.tobytes())
+        prog["u_sky_up"].value = tuple(sky_up)
+        prog["u_ambient_sky"].value = AMBIENT_SKY
+        prog["u_ambient_ground"].value = AMBIENT_GROUND
+        prog["u_background"].value = BACKGROUND
+        prog["u_view_inv"].write(_mat(np.linalg.inv(view)))
+        prog["u_position"].value = 0
+        prog["u_normal"].value = 1
+        if "u_ao" in prog:
+            prog["u_ao"].value = 3
 
     def gbuffer(self, size_px) -> GBuffer:
         key = tuple(size_px)
@@ -155,11 +167,11 @@ class DeferredRenderer:
 
     def draw_gbuffer(self, gb: GBuffer, proj: np.ndarray, *, viewport=None, clear=True, depth_func="<"):
         ctx = self.ctx
-        gb.fbo.use()
         vp = viewport or (0, 0, *gb.size)
-        gb.fbo.viewport = vp
         if clear:
-            gb.fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0, viewport=vp)
+            gb.clear(vp)
+        gb.fbo.use()
+        gb.fbo.viewport = vp
         ctx.enable(ctx.DEPTH_TEST)
         ctx.depth_func = depth_func
         ctx.disable(ctx.CULL_FACE)
@@ -174,10 +186,16 @@ class DeferredRenderer:
         ctx.disable(ctx.DEPTH_TEST)
         gb.position.use(0)
         gb.normal.use(1)
-        gb.albedo.use(2)
         if ao is not None:
             ao.use(3)
         self.lighting_vao[ao is not None].render(vertices=3)
+
+    def lighting_program(self, **defines):
+        """A lighting program with extra ``#define`` switches (e.g. ``FOVEA_BLEND``), uniforms set as the others."""
+        prog = self.ctx.program(vertex_shader=shaders.load("fullscreen.vert"), fragment_shader=shaders.load(
+            "lighting.frag", NUM_LIGHTS=len(self.lights), **defines))
+        self._set_lighting_uniforms(prog)
+        return prog
 
     def parameters(self) -> dict:
         return {"camera": self.camera.to_dict(),

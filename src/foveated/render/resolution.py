@@ -1,30 +1,39 @@
 """Foveated resolution (Swafford et al. 2016, Sec. 4.1): a low-resolution periphery and a full-density inset.
 
-Foveated frame, three passes:
+Foveated frame, in passes (:meth:`ResolutionMethod.passes` names them; the profile benchmark
+times each):
 
 1. **periphery**: the whole field of view rendered (G-buffer + deferred lighting) at scale
    ``s`` of the target resolution, ``round(s W) x round(s H)`` pixels (Table 1: low 0.25,
    medium 0.5, high 0.75, reference 1.0);
-2. **fovea**: only the foveal window (radius ``R``, border included) at full density, through
+2. **blur**, at the periphery's own resolution: the minor Gaussian blur, a 3x3 binomial
+   kernel (``blur.frag``);
+3. **upsample** to the target: one bilinear tap per target pixel (``composite.frag``);
+4. **fovea**: only the foveal window (radius ``R``, border included) at full density, through
    an off-axis sub-frustum of the pixel rectangle bounding the window's circle; a depth mask
    written first makes the G-buffer pass reject the rectangle's corners outside the circle,
-   so the pass's fragment work is proportional to the window's area;
-3. **composite** at the target size: upsampling of the periphery with a minor Gaussian blur
-   fused into it (the mean of four bilinear taps at +-1/2 low-resolution texel), and the
-   inset, blended with the layout's weight (``composite.frag``, ``foveation.glsl``).
+   so the pass's fragment work is proportional to the window's area. Its lighting pass draws
+   straight into the target inside that rectangle, blended over the upsampled periphery with
+   the layout's weight (``lighting.frag`` with ``FOVEA_BLEND``, ``foveation.glsl``; GL
+   blending with alpha = weight, weight-0 pixels discarded).
 
 The reference frame is one full-resolution pass; the fully-peripheral control stimulus is
-pass 1 and the composite without the inset.
+passes 1-3. At ``s = 1`` the periphery is lit straight into the target (nothing to blur or
+upsample).
 
 Cost model (:meth:`ResolutionMethod.ideal_work_ratio`, the issue's definition): the fovea
 and border at full cost, the periphery at ``s**2`` of it: ``share_fovea+border + s**2 *
-share_periphery``. :meth:`work_model` also gives the pixel counts the GPU actually shades.
+share_periphery``. :meth:`work_model` also gives the pixel counts the GPU actually shades,
+and the full-resolution upsampling, which the ideal does not count.
 
-DEVIATION: the paper does not give the blur; here the four-tap kernel above (it adds a blur
-of sigma 1/2 low-resolution pixel to the bilinear tent, ``BLUR_SIGMA_LOWRES_PX``), none at
-``s = 1`` (no upsampling to hide). It is fused into the composite rather than run as its own
-low-resolution pass because on llvmpipe writing a float framebuffer costs more than the extra
-texture taps (measured: blur pass + composite 410 ms, fused 260 ms at 1080p, s = 0.75).
+DEVIATION: the paper does not give the blur; here a 3x3 binomial at the periphery's
+resolution (sigma ``1/sqrt(2)`` low-resolution pixel, ``BLUR_SIGMA_LOWRES_PX``) followed by
+the bilinear tent of the upsampling; none at ``s = 1`` (no upsampling to hide). An earlier
+version fused a four-tap blur into a full-resolution composite pass; on llvmpipe that pass
+alone cost 17 % of a reference frame (1080p), the low-resolution blur costs ``s**2`` of it.
+DEVIATION: the inset is blended by fixed-function blending inside its rectangle instead of a
+full-screen composite that reads an inset texture: the same ``mix(periphery, fovea, w)`` up to
+float rounding where ``0 < w < 1``, exactly the inset's value where ``w = 1``.
 """
 
 from __future__ import annotations
@@ -41,8 +50,8 @@ from .deferred import read_rgb
 
 __all__ = ["ResolutionMethod", "inset_rect", "BLUR_SIGMA_LOWRES_PX"]
 
-BLUR_SIGMA_LOWRES_PX = 0.5  # the four bilinear taps at +-1/2 texel of composite.frag (BLUR)
-MASK_MARGIN_PX = 1.0  # the inset keeps pixels with r < R + margin (the composite uses r < R)
+BLUR_SIGMA_LOWRES_PX = math.sqrt(0.5)  # the 3x3 binomial [1 2 1]/4 of blur.frag: variance 1/2 per axis
+MASK_MARGIN_PX = 1.0  # the inset keeps pixels with r < R + margin (the blend uses r < R)
 
 
 def inset_rect(layout: FoveationLayout) -> tuple[int, int, int, int] | None:
@@ -73,17 +82,18 @@ class ResolutionMethod(SceneMethod):
         r = self.renderer
         ctx = r.ctx
         fs = shaders.load("fullscreen.vert")
-        # composite programs: with the fused blur (s < 1) and without (s = 1)
-        self.composite_progs = {blur: ctx.program(vertex_shader=fs, fragment_shader=shaders.load(
-            "composite.frag", BLUR=blur)) for blur in (True, False)}
-        self.composite_vaos = {b: ctx.vertex_array(p, []) for b, p in self.composite_progs.items()}
+        self.blur_prog = ctx.program(vertex_shader=fs, fragment_shader=shaders.load("blur.frag"))
+        self.blur_vao = ctx.vertex_array(self.blur_prog, [])
+        self.upsample_prog = ctx.program(vertex_shader=fs, fragment_shader=shaders.load("composite.frag"))
+        self.upsample_vao = ctx.vertex_array(self.upsample_prog, [])
+        self.inset_lighting = r.lighting_program(FOVEA_BLEND=True)
+        self.inset_lighting_vao = ctx.vertex_array(self.inset_lighting, [])
         self.mask_prog = ctx.program(vertex_shader=fs, fragment_shader=shaders.load("mask.frag"))
         self.mask_vao = ctx.vertex_array(self.mask_prog, [])
-        for p in self.composite_progs.values():
-            p["u_periphery"].value = 0
-            p["u_fovea"].value = 1
+        self.blur_prog["u_image"].value = 0
+        self.upsample_prog["u_periphery"].value = 0
+        for p in (self.upsample_prog, self.inset_lighting, self.mask_prog):
             p["u_size"].value = tuple(float(v) for v in self.size_px)
-        self.mask_prog["u_size"].value = tuple(float(v) for v in self.size_px)
         self.proj = r.camera.projection(self.size_px)
         self._out = None
 
@@ -97,37 +107,45 @@ class ResolutionMethod(SceneMethod):
         return min(w, d), min(h, d)
 
     # -- passes --------------------------------------------------------------------------
-    def _full(self):
+    def _gbuffer(self, size):
         r = self.renderer
-        gb = r.gbuffer(self.size_px)
-        r.draw_gbuffer(gb, self.proj)
-        tex, fbo = r.target("out", self.size_px)
-        r.draw_lighting(gb, fbo)
+        r.draw_gbuffer(r.gbuffer(size), self.proj)  # the same frustum at any size
+
+    def _lighting(self, size, key):
+        r = self.renderer
+        tex, fbo = r.target(key, size, linear_filter=True)
+        r.draw_lighting(r.gbuffer(size), fbo)
         return tex
 
-    def _periphery(self, scale: float):
+    def _blur(self, low):
+        """The periphery's blur at its own resolution (``blur.frag``) into the "low_blur" target."""
         r = self.renderer
-        size = self.low_size(scale)
-        gb = r.gbuffer(size)
-        r.draw_gbuffer(gb, self.proj)  # the same frustum, fewer pixels
-        tex, fbo = r.target("low", size, linear_filter=True)
-        r.draw_lighting(gb, fbo)
+        tex, fbo = r.target("low_blur", low.size, linear_filter=True)
+        fbo.use()
+        fbo.viewport = (0, 0, *low.size)
+        low.use(0)
+        self.blur_vao.render(vertices=3)
         return tex
 
-    def _fovea(self, layout: FoveationLayout):
-        rect = inset_rect(layout)
-        if rect is None:
-            return None, None
+    def _upsample(self, low):
+        """One bilinear tap of ``low`` per target pixel into the "out" target."""
+        r = self.renderer
+        out, fbo = r.target("out", self.size_px)
+        fbo.use()
+        fbo.viewport = (0, 0, *self.size_px)
+        low.use(0)
+        self.upsample_vao.render(vertices=3)
+        return out
+
+    def _fovea_gbuffer(self, layout: FoveationLayout, rect):
         r = self.renderer
         ctx = r.ctx
         x0, y0, x1, y1 = rect
-        iw, ih = x1 - x0, y1 - y0
-        cap = self._inset_capacity(layout)
-        gb = r.gbuffer(cap)
-        vp = (0, 0, iw, ih)
+        vp = (0, 0, x1 - x0, y1 - y0)
+        gb = r.gbuffer(self._inset_capacity(layout))
+        gb.clear(vp)
         gb.fbo.use()
         gb.fbo.viewport = vp
-        gb.fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0, viewport=vp)
         # depth 0 outside the circle: the G-buffer pass then rejects those fragments
         ctx.enable(ctx.DEPTH_TEST)
         ctx.depth_func = "1"
@@ -135,45 +153,54 @@ class ResolutionMethod(SceneMethod):
         self.mask_prog["u_fixation"].value = tuple(layout.fixation_px)
         self.mask_prog["u_radius_px"].value = layout.foveal_radius_px + MASK_MARGIN_PX
         self.mask_vao.render(vertices=3)
-        r.draw_gbuffer(gb, self.renderer.camera.projection(self.size_px, rect), viewport=vp, clear=False)
-        tex, fbo = r.target("inset", cap)
-        r.draw_lighting(gb, fbo, viewport=vp)
-        return tex, rect
+        r.draw_gbuffer(gb, r.camera.projection(self.size_px, rect), viewport=vp, clear=False)
 
-    def _composite(self, layout: FoveationLayout, low, inset, rect, *, blur: bool = True):
+    def _fovea_lighting(self, layout: FoveationLayout, rect):
+        """The inset's lighting, drawn into the target's rectangle and blended by the layout weight."""
         r = self.renderer
+        ctx = r.ctx
+        gb = r.gbuffer(self._inset_capacity(layout))
         out, fbo = r.target("out", self.size_px)
+        x0, y0, x1, y1 = rect
         fbo.use()
-        fbo.viewport = (0, 0, *self.size_px)
-        low.use(0)
-        p = self.composite_progs[blur]
+        fbo.viewport = (x0, y0, x1 - x0, y1 - y0)
+        p = self.inset_lighting
+        p["u_gbuffer_origin"].value = (x0, y0)
         p["u_fixation"].value = tuple(layout.fixation_px)
         p["u_radius_px"].value = layout.foveal_radius_px
         p["u_border_px"].value = layout.border_px
-        if inset is not None:
-            inset.use(1)
-            x0, y0, x1, y1 = rect
-            p["u_inset_origin"].value = (x0, y0)
-            p["u_inset_size"].value = (x1 - x0, y1 - y0)
-            p["u_use_fovea"].value = 1
-        else:
-            low.use(1)
-            p["u_inset_origin"].value = (0, 0)
-            p["u_inset_size"].value = (1, 1)
-            p["u_use_fovea"].value = 0
-        self.composite_vaos[blur].render(vertices=3)
+        gb.position.use(0)
+        gb.normal.use(1)
+        ctx.disable(ctx.DEPTH_TEST)
+        ctx.enable(ctx.BLEND)
+        ctx.blend_func = ctx.SRC_ALPHA, ctx.ONE_MINUS_SRC_ALPHA
+        try:
+            self.inset_lighting_vao.render(vertices=3)
+        finally:
+            ctx.disable(ctx.BLEND)
         return out
 
-    # -- the contract --------------------------------------------------------------------
-    def draw(self, layout: FoveationLayout, variant: str, quality) -> None:
+    def passes(self, layout: FoveationLayout, variant: str, quality):
         self.check_layout(layout)
         _, scale = self.value_for(variant, quality)
-        if variant == "reference":
-            self._out = self._full()
-            return
-        low = self._periphery(scale)
-        inset, rect = self._fovea(layout) if variant == "foveated" else (None, None)
-        self._out = self._composite(layout, low, inset, rect, blur=scale < 1.0)
+        r = self.renderer
+        self._out = r.target("out", self.size_px)[0]
+        if variant == "reference" or scale >= 1.0:
+            steps = [("gbuffer", lambda: self._gbuffer(self.size_px)),
+                     ("lighting", lambda: self._lighting(self.size_px, "out"))]
+        else:
+            size = self.low_size(scale)
+            low = r.target("low", size, linear_filter=True)[0]
+            low_blur = r.target("low_blur", size, linear_filter=True)[0]
+            steps = [("periphery_gbuffer", lambda: self._gbuffer(size)),
+                     ("periphery_lighting", lambda: self._lighting(size, "low")),
+                     ("periphery_blur", lambda: self._blur(low)),
+                     ("upsample", lambda: self._upsample(low_blur))]
+        rect = inset_rect(layout) if variant == "foveated" else None
+        if rect is not None:
+            steps += [("fovea_gbuffer", lambda: self._fovea_gbuffer(layout, rect)),
+                      ("fovea_lighting", lambda: self._fovea_lighting(layout, rect))]
+        return steps
 
     def read(self) -> np.ndarray:
         if self._out is None:
@@ -193,9 +220,12 @@ class ResolutionMethod(SceneMethod):
             yc = h - 1 - np.arange(y0, y1)   # GL rows -> rows from the top
             d = np.hypot(xc[None, :] - layout.fixation_px[0], yc[:, None] - layout.fixation_px[1])
             inset_px = int(np.count_nonzero(d < layout.foveal_radius_px + MASK_MARGIN_PX))
+        full = scale >= 1.0
         return {"target_px": w * h, "periphery_px": lw * lh, "inset_px": inset_px,
                 "inset_rect_px": 0 if rect is None else (rect[2] - rect[0]) * (rect[3] - rect[1]),
-                "shaded_ratio": (lw * lh + inset_px) / (w * h)}
+                "shaded_ratio": (lw * lh + inset_px) / (w * h),
+                # not shading, but a full-resolution write the ideal does not count: the upsampling
+                "blur_px": 0 if full else lw * lh, "upsample_px": 0 if full else w * h}
 
     def ideal_work_ratio(self, layout: FoveationLayout, quality) -> float:
         _, scale = self.resolve_quality(quality)
@@ -203,17 +233,15 @@ class ResolutionMethod(SceneMethod):
         return (s["fovea"] + s["border"]) + scale * scale * s["periphery"]
 
     def parameters(self) -> dict:
-        return {**super().parameters(), "blur_sigma_lowres_px": BLUR_SIGMA_LOWRES_PX,
+        return {**super().parameters(), "blur": "3x3 binomial at the periphery's resolution, then bilinear upsampling",
+                "blur_sigma_lowres_px": BLUR_SIGMA_LOWRES_PX,
                 "mask_margin_px": MASK_MARGIN_PX}
 
     def release(self) -> None:
-        for o in ("mask_vao", "mask_prog"):
+        for o in ("mask_vao", "mask_prog", "blur_vao", "blur_prog", "upsample_vao", "upsample_prog",
+                  "inset_lighting_vao", "inset_lighting"):
             obj = getattr(self, o, None)
             if obj is not None:
                 obj.release()
                 setattr(self, o, None)
-        for d in ("composite_vaos", "composite_progs"):
-            for obj in getattr(self, d, {}).values():
-                obj.release()
-            setattr(self, d, {})
         super().release()

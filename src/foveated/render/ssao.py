@@ -131,14 +131,15 @@ class SSAOMethod(SceneMethod):
         gb.normal.use(1)
         self.ssao_vao.render(vertices=3)
 
-    def draw(self, layout: FoveationLayout, variant: str, quality) -> None:
+    def passes(self, layout: FoveationLayout, variant: str, quality):
         self.check_layout(layout)
+        self.value_for(variant, quality)  # validates both before any GPU work
         r = self.renderer
-        self.draw_gbuffer()
-        self.draw_ssao(layout, variant, quality)
         tex, fbo = r.target("out", self.size_px)
-        r.draw_lighting(r.gbuffer(self.size_px), fbo, ao=self.ao)
         self._out = tex
+        return [("gbuffer", self.draw_gbuffer),
+                ("ssao", lambda: self.draw_ssao(layout, variant, quality)),
+                ("lighting", lambda: r.draw_lighting(r.gbuffer(self.size_px), fbo, ao=self.ao))]
 
     def read(self) -> np.ndarray:
         if self._out is None:

@@ -6,13 +6,11 @@ in vec3 v_view_normal;
 flat in int v_material;
 
 layout(location = 0) out vec4 g_position;  // view-space xyz, w = 1 where there is geometry
-layout(location = 1) out vec4 g_normal;    // view-space unit normal
-layout(location = 2) out vec4 g_material;  // x: material id
+layout(location = 1) out vec4 g_normal;    // xyz: view-space unit normal, w: material id
 
 void main() {
     vec3 n = normalize(v_view_normal);
     if (!gl_FrontFacing) n = -n;  // two-sided surfaces
     g_position = vec4(v_view_pos, 1.0);
-    g_normal = vec4(n, 0.0);
-    g_material = vec4(float(v_material), 0.0, 0.0, 1.0);
+    g_normal = vec4(n, float(v_material));
 }

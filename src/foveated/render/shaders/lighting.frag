@@ -3,7 +3,16 @@
 // hemispherical ambient term. With WITH_AO the ambient term is scaled by the ambient occlusion
 // and the direct light by mix(1, ao, AO_DIRECT) (AO as a cheap contact-shadow term).
 // Output: linear RGB relative to the display's peak white.
+//
+// With FOVEA_BLEND (the foveal inset of foveated resolution) the pass draws straight into the
+// target image over the upsampled periphery: the G-buffer texel of target pixel g is
+// g - u_gbuffer_origin, the output alpha is the foveation layout's weight (GL blending
+// src_alpha / one_minus_src_alpha does the radial blend), and pixels with weight 0 are
+// discarded. Where the weight is 1 the blend writes the shaded value unchanged.
 #include "material.glsl"
+#ifdef FOVEA_BLEND
+#include "foveation.glsl"
+#endif
 
 #ifndef AO_DIRECT
 #define AO_DIRECT 0.5
@@ -13,8 +22,7 @@
 #endif
 
 uniform sampler2D u_position;
-uniform sampler2D u_normal;
-uniform sampler2D u_albedo;      // x: material id (gbuffer.frag)
+uniform sampler2D u_normal;      // xyz: normal, w: material id (gbuffer.frag)
 uniform mat4 u_view_inv;          // view -> world
 #ifdef WITH_AO
 uniform sampler2D u_ao;
@@ -26,17 +34,33 @@ uniform vec3 u_ambient_sky;
 uniform vec3 u_ambient_ground;
 uniform vec3 u_background;
 
+#ifdef FOVEA_BLEND
+uniform ivec2 u_gbuffer_origin;  // GL pixel coordinates of G-buffer texel (0, 0) in the target
+uniform vec2 u_size;             // target W, H
+uniform vec2 u_fixation;         // px, x = column, y = row from the top
+uniform float u_radius_px;
+uniform float u_border_px;
+#endif
+
 out vec4 f_color;
 
 void main() {
     ivec2 px = ivec2(gl_FragCoord.xy);
+    float alpha = 1.0;
+#ifdef FOVEA_BLEND
+    vec2 p = vec2(gl_FragCoord.x - 0.5, u_size.y - gl_FragCoord.y - 0.5);
+    alpha = foveation_weight(distance(p, u_fixation), u_radius_px, u_border_px);
+    if (alpha <= 0.0) discard;
+    px -= u_gbuffer_origin;
+#endif
     vec4 P = texelFetch(u_position, px, 0);
     if (P.w < 0.5) {
-        f_color = vec4(u_background, 1.0);
+        f_color = vec4(u_background, alpha);
         return;
     }
-    vec3 N = texelFetch(u_normal, px, 0).xyz;
-    int material = int(texelFetch(u_albedo, px, 0).x + 0.5);
+    vec4 NM = texelFetch(u_normal, px, 0);
+    vec3 N = NM.xyz;
+    int material = int(NM.w + 0.5);
     vec3 A = albedo(material, (u_view_inv * vec4(P.xyz, 1.0)).xyz, mat3(u_view_inv) * N);
     vec3 V = normalize(-P.xyz);
     float ao = 1.0;
@@ -55,5 +79,5 @@ void main() {
         float spec = pow(max(dot(N, H), 0.0), 32.0) * 0.15;
         color += (A * ndl + spec * ndl) * u_light_color[i] / (1.0 + d2);
     }
-    f_color = vec4(ambient + color * mix(1.0, ao, AO_DIRECT), 1.0);
+    f_color = vec4(ambient + color * mix(1.0, ao, AO_DIRECT), alpha);
 }
