@@ -339,7 +339,7 @@ class TerrainTessellation(Method):
         self.seed = int(seed)
         self.ctx = ctx = get_context()
         self.program = ctx.program(vertex_shader=load("terrain.vert"), tess_control_shader=load("terrain.tesc"),
-                                   tess_evaluation_shader=load("terrain.tese"),
+                                   tess_evaluation_shader=load("terrain.tese", WIREFRAME=self.wireframe),
                                    fragment_shader=load("terrain.frag", WIREFRAME=self.wireframe))
         cols, rows = self.grid.tiles
         jj, ii = np.meshgrid(np.arange(cols), np.arange(rows))

@@ -1,8 +1,10 @@
 #version 430 core
 // Foveated terrain tessellation, evaluation stage: displace each generated vertex by the
-// heightfield (bilinear between samples), and give it a normal and a material colour from
-// the heightfield at that point, so that a coarser tessellation also shades coarser, as a
-// real terrain engine's would.
+// heightfield (bilinear between samples), give it a normal and a material colour from the
+// heightfield at that point and light it there (sun + sky, aerial perspective), so that a
+// coarser tessellation also shades coarser and the per-pixel work stays one interpolated
+// colour (Gouraud shading; terrain.frag).
+// #define WIREFRAME: pass the tile's level instead of a colour (the paper's Fig. 4).
 //
 // Equal spacing: with integer levels both tiles of a shared edge place its vertices at
 // the same parameters k/n, and the grid position origin + (u, v) is exact in float.
@@ -17,11 +19,16 @@ uniform vec2 u_tiles;         // tiles along x (columns) and z (rows)
 uniform vec2 u_extent_m;      // terrain size along x and z in metres
 uniform vec2 u_height_range;  // min, max height in metres
 uniform mat4 u_view_proj;
+uniform vec3 u_eye;
+uniform vec3 u_sun_dir;      // towards the sun, unit length
+uniform vec3 u_sky;          // sky colour (also the fog colour)
+uniform float u_fog_density; // per metre
 
-out vec3 e_world;
-out vec3 e_normal;
-out vec3 e_albedo;
-out float e_level;
+#ifdef WIREFRAME
+flat out float e_level;
+#else
+out vec3 e_color;
+#endif
 
 float height_at(vec2 uv) {
     vec2 n = vec2(textureSize(u_height, 0));
@@ -49,9 +56,14 @@ void main() {
     vec3 albedo = mix(grass, rock, smoothstep(0.45, 0.85, hrel + 1.5 * slope));
     albedo = mix(albedo, snow, smoothstep(0.80, 0.90, hrel) * (1.0 - smoothstep(0.15, 0.35, slope)));
 
-    e_world = world;
-    e_normal = normal;
-    e_albedo = albedo;
+#ifdef WIREFRAME
     e_level = p_level;
+#else
+    float sun = max(dot(normal, u_sun_dir), 0.0);
+    float sky = 0.5 + 0.5 * normal.y;
+    vec3 lit = albedo * (vec3(1.0, 0.95, 0.85) * 1.1 * sun + u_sky * 0.45 * sky);
+    float fog = 1.0 - exp(-u_fog_density * distance(world, u_eye));
+    e_color = mix(lit, u_sky, fog);
+#endif
     gl_Position = u_view_proj * vec4(world, 1.0);
 }
