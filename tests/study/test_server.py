@@ -66,6 +66,37 @@ def test_flow_resume_and_idempotent_answers(server):
     assert rows[0]["n_gaze_samples"] == 61 and rows[0]["image1_duration_ms"] == 150.0
 
 
+def test_simultaneous_sessions_and_answers_over_sockets(server):
+    """Many pages at once: every session gets its own id, every answer is stored once, each
+    simultaneous duplicate is recognised (the writes share group commits on the event loop)."""
+    import asyncio
+
+    srv, _ = server
+    toks = [_token(srv.participant_url(f"C{i}")) for i in range(8)]
+
+    async def one(client, tok):
+        s = (await client.post(f"/api/p/{tok}/session", json={})).json()
+        out = []
+        for _ in range(3):
+            body = answer_body(s["trial"], s["session_id"], "second")
+            pair = await asyncio.gather(*[client.post(f"/api/p/{tok}/response", json=body) for _ in range(2)])
+            got = [r.json() for r in pair]
+            out.append(sorted(g["stored"] for g in got))
+            s = {**got[0]["state"], "session_id": s["session_id"]}
+        return s["session_id"], out
+
+    async def main():
+        async with httpx.AsyncClient(base_url=srv.url, timeout=10) as client:
+            return await asyncio.gather(*[one(client, t) for t in toks])
+
+    results = asyncio.run(main())
+    assert len({sid for sid, _ in results}) == len(toks)
+    assert all(pairs == [[False, True]] * 3 for _, pairs in results)
+    rows = srv.store.export_rows()
+    assert len(rows) == 8 * 3 and len({(r["participant"], r["trial_index"]) for r in rows}) == 8 * 3
+    assert {r["trial_index"] for r in rows} == {1, 2, 3} and all(r["n_gaze_samples"] == 61 for r in rows)
+
+
 def test_gaze_excursion_and_loss_are_invalid(server):
     srv, c = server
     tok = _token(srv.participant_url("P01"))

@@ -24,6 +24,7 @@ from __future__ import annotations
 import asyncio
 import collections
 import contextlib
+import functools
 import hmac
 import json
 import math
@@ -208,8 +209,9 @@ def create_app(design: StudyDesign, store: StudyStore, *, experimenter_token: st
         return out
 
     # -- participant --------------------------------------------------------------------------
-    # Reads run on the event loop (WAL readers never wait for a commit); writes, which fsync, and the
-    # export run in the thread pool so that they never stall the loop.
+    # Everything runs on the event loop: reads use the loop's own WAL read connection (readers never
+    # wait for a commit), and writes are handed to the store's writer thread, whose group commit (and
+    # fsync) the handler awaits without holding a thread.
     async def page(request: Request):
         if participant_of(request) is None:
             return HTMLResponse("<!doctype html><title>Not found</title><p>Unknown participant link.</p>",
@@ -227,9 +229,6 @@ def create_app(design: StudyDesign, store: StudyStore, *, experimenter_token: st
             body = await json_body(request)
         except FoveatedError as exc:
             return err(400, str(exc))
-        return await run_in_threadpool(_new_session, request, body)
-
-    def _new_session(request: Request, body: dict):
         p = participant_of(request)
         if p is None:
             return err(404, "unknown participant")
@@ -238,8 +237,9 @@ def create_app(design: StudyDesign, store: StudyStore, *, experimenter_token: st
             v = body.get(k)
             return v if isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) else None
 
-        sid = store.start_session(p["id"], user_agent=request.headers.get("user-agent", ""),
-                                  screen_w=num("screen_w"), screen_h=num("screen_h"), refresh_hz=num("refresh_hz"))
+        sid = await asyncio.wrap_future(store.submit_session(
+            p["id"], user_agent=request.headers.get("user-agent", ""), screen_w=num("screen_w"),
+            screen_h=num("screen_h"), refresh_hz=num("refresh_hz")))
         return JSONResponse(state(p, sid), headers=security_headers)
 
     async def post_response(request: Request):
@@ -247,9 +247,6 @@ def create_app(design: StudyDesign, store: StudyStore, *, experimenter_token: st
             body = await json_body(request)
         except FoveatedError as exc:
             return err(400, str(exc))
-        return await run_in_threadpool(_post_response, request, body)
-
-    def _post_response(request: Request, body: dict):
         p = participant_of(request)
         if p is None:
             return err(404, "unknown participant")
@@ -289,9 +286,9 @@ def create_app(design: StudyDesign, store: StudyStore, *, experimenter_token: st
                 valid, reason = check.valid, check.reason
                 dmax = None if math.isnan(check.max_distance_px) else check.max_distance_px
                 gap = check.longest_gap_ms
-            stored = store.record_response(p["id"], seq, session_id=sid, response=body.get("response"), rt_ms=rt,
-                                           timings=tvals, valid=valid, invalid_reason=reason,
-                                           max_gaze_distance_px=dmax, longest_gaze_gap_ms=gap, gaze=gaze)
+            stored = await asyncio.wrap_future(store.submit_response(
+                p["id"], seq, session_id=sid, response=body.get("response"), rt_ms=rt, timings=tvals, valid=valid,
+                invalid_reason=reason, max_gaze_distance_px=dmax, longest_gaze_gap_ms=gap, gaze=gaze))
         except FoveatedError as exc:
             return err(400, str(exc))
         if not stored:
@@ -305,17 +302,21 @@ def create_app(design: StudyDesign, store: StudyStore, *, experimenter_token: st
             body = await json_body(request)
         except FoveatedError as exc:
             return err(400, str(exc))
-        return await run_in_threadpool(_post_event, request, body)
-
-    def _post_event(request: Request, body: dict):
         p = participant_of(request)
         if p is None:
             return err(404, "unknown participant")
         sid = body.get("session_id")
         if not isinstance(sid, int) or not store.session_belongs(sid, p["id"]):
             return err(400, "session_id is not one of this participant's sessions")
-        store.log_event(sid, str(body.get("kind", "event")), json.dumps(body.get("detail", ""))[:500])
+        await asyncio.wrap_future(store.submit_event(sid, str(body.get("kind", "event")),
+                                                     json.dumps(body.get("detail", ""))[:500]))
         return JSONResponse({"ok": True}, headers=security_headers)
+
+    @functools.lru_cache(maxsize=65536)
+    def stimulus_path(rel: str) -> Path | None:
+        """A planned trial's stimulus, resolved once (symlinks too); None when it points outside the root."""
+        path = (root / rel).resolve()
+        return path if path.is_relative_to(root) else None
 
     async def image(request: Request):
         p = participant_of(request)
@@ -329,9 +330,8 @@ def create_app(design: StudyDesign, store: StudyStore, *, experimenter_token: st
         t = store.trial(p["id"], seq)
         if t is None or which not in ("1", "2"):
             return err(404, "no such image")
-        rel = t["first_image"] if which == "1" else t["second_image"]
-        path = (root / rel).resolve()
-        if not path.is_relative_to(root) or not path.is_file():
+        path = stimulus_path(t["first_image"] if which == "1" else t["second_image"])
+        if path is None or not path.is_file():
             return err(404, "stimulus file missing")
         headers = {"Cache-Control": "private, max-age=3600", "X-Content-Type-Options": "nosniff"}
         data = images.get(path)
@@ -449,7 +449,7 @@ def create_app(design: StudyDesign, store: StudyStore, *, experimenter_token: st
                 await asyncio.sleep(0.5)
                 batch = hub.take()
                 if batch:
-                    await run_in_threadpool(store.record_tracker_samples, design, batch)
+                    await asyncio.wrap_future(store.submit_tracker_samples(design, batch))
 
         saver = asyncio.create_task(store_bridge_samples())
         yield

@@ -185,6 +185,9 @@ class StudyStore:
 
     # -- studies and participants ---------------------------------------------------------------
     def ensure_study(self, design: StudyDesign) -> int:
+        row = self._one("SELECT id FROM studies WHERE name = ?", (design.name,))
+        if row:
+            return row["id"]
         with self._tx() as db:
             row = db.execute("SELECT id FROM studies WHERE name = ?", (design.name,)).fetchone()
             if row:
@@ -232,11 +235,20 @@ class StudyStore:
     # -- sessions and progress ------------------------------------------------------------------
     def start_session(self, participant_id: int, *, user_agent: str = "", screen_w=None, screen_h=None,
                       refresh_hz=None) -> int:
-        with self._tx() as db:
-            cur = db.execute("INSERT INTO sessions (participant_id, started_at, user_agent, screen_w, screen_h, "
-                             "refresh_hz) VALUES (?, ?, ?, ?, ?, ?)",
-                             (participant_id, time.time(), str(user_agent)[:300], screen_w, screen_h, refresh_hz))
-            return cur.lastrowid
+        """A new session (one per page load); returns its id once committed."""
+        return self.submit_session(participant_id, user_agent=user_agent, screen_w=screen_w, screen_h=screen_h,
+                                   refresh_hz=refresh_hz).result(timeout=60)
+
+    def submit_session(self, participant_id: int, *, user_agent: str = "", screen_w=None, screen_h=None,
+                       refresh_hz=None) -> concurrent.futures.Future:
+        """:meth:`start_session` without waiting: a future of the session id (group-committed)."""
+        row = (participant_id, time.time(), str(user_agent)[:300], screen_w, screen_h, refresh_hz)
+
+        def write(db: sqlite3.Connection) -> int:
+            return db.execute("INSERT INTO sessions (participant_id, started_at, user_agent, screen_w, screen_h, "
+                              "refresh_hz) VALUES (?, ?, ?, ?, ?, ?)", row).lastrowid
+
+        return self.submit(write)
 
     def session_belongs(self, session_id, participant_id: int) -> bool:
         row = self._one("SELECT 1 FROM sessions WHERE id = ? AND participant_id = ?",
@@ -244,9 +256,13 @@ class StudyStore:
         return row is not None
 
     def log_event(self, session_id: int, kind: str, detail: str = "") -> None:
-        with self._tx() as db:
-            db.execute("INSERT INTO events (session_id, at, kind, detail) VALUES (?, ?, ?, ?)",
-                       (session_id, time.time(), kind[:40], detail[:500]))
+        self.submit_event(session_id, kind, detail).result(timeout=60)
+
+    def submit_event(self, session_id: int, kind: str, detail: str = "") -> concurrent.futures.Future:
+        """:meth:`log_event` without waiting (group-committed)."""
+        row = (session_id, time.time(), kind[:40], detail[:500])
+        return self.submit(lambda db: db.execute("INSERT INTO events (session_id, at, kind, detail) "
+                                                 "VALUES (?, ?, ?, ?)", row).lastrowid)
 
     def progress(self, participant_id: int) -> dict:
         rows = self._all(
@@ -275,6 +291,20 @@ class StudyStore:
 
         Returns True when stored, False when the trial already had a response (nothing changes).
         """
+        return self.submit_response(
+            participant_id, seq, session_id=session_id, response=response, rt_ms=rt_ms, timings=timings, valid=valid,
+            invalid_reason=invalid_reason, max_gaze_distance_px=max_gaze_distance_px,
+            longest_gaze_gap_ms=longest_gaze_gap_ms, gaze=gaze).result(timeout=60)
+
+    def submit_response(self, participant_id: int, seq: int, *, session_id: int | None, response: str,
+                        rt_ms: float | None, timings: dict, valid: bool, invalid_reason: str | None,
+                        max_gaze_distance_px: float | None, longest_gaze_gap_ms: float | None,
+                        gaze: Iterable[GazeSample]) -> concurrent.futures.Future:
+        """:meth:`record_response` without waiting: a future that resolves once the answer is committed.
+
+        The server awaits it (``asyncio.wrap_future``) on its event loop, so an answer waiting for its
+        commit holds no thread.
+        """
         if response not in RESPONSES:
             raise FoveatedError(f"response must be one of {', '.join(RESPONSES)}, got {response!r}")
         gaze = list(gaze)
@@ -302,13 +332,13 @@ class StudyStore:
                              int(s.valid)) for s in gaze])
             return True
 
-        return self._group_commit(write)
+        return self.submit(write)
 
-    def _group_commit(self, job) -> bool:
-        """Run ``job(db)`` in the writer thread and return once it is committed.
+    def submit(self, job) -> concurrent.futures.Future:
+        """Run ``job(db)`` in the writer thread; the future gets its result once it is committed.
 
-        Answers that arrive while a commit (and its fsync) is in progress are committed together in the
-        next transaction, each inside its own savepoint, so one failing answer never undoes another and
+        Jobs that arrive while a commit (and its fsync) is in progress are committed together in the
+        next transaction, each inside its own savepoint, so one failing job never undoes another and
         a burst of answers costs one fsync instead of one each ("group commit").
         """
         fut: concurrent.futures.Future = concurrent.futures.Future()
@@ -319,7 +349,7 @@ class StudyStore:
                 self._writer = threading.Thread(target=self._writer_loop, name="study-db-writer", daemon=True)
                 self._writer.start()
             self._jobs.put((job, fut))
-        return fut.result(timeout=60)
+        return fut
 
     def _writer_loop(self) -> None:
         while True:
@@ -358,13 +388,21 @@ class StudyStore:
 
     def record_tracker_samples(self, design: StudyDesign, batch: Iterable[tuple[float, GazeSample]]) -> int:
         """Store raw eye-tracker bridge samples (normalised screen coordinates, tracker clock) as received."""
+        return self.submit_tracker_samples(design, batch).result(timeout=60)
+
+    def submit_tracker_samples(self, design: StudyDesign,
+                               batch: Iterable[tuple[float, GazeSample]]) -> concurrent.futures.Future:
+        """:meth:`record_tracker_samples` without waiting (group-committed); the future gets the count."""
         study_id = self.ensure_study(design)
         rows = [(study_id, at, s.t, s.x if s.valid else None, s.y if s.valid else None, int(s.valid))
                 for at, s in batch]
-        with self._tx() as db:
+
+        def write(db: sqlite3.Connection) -> int:
             db.executemany("INSERT INTO tracker_samples (study_id, received_at, t_ms, x, y, valid) "
                            "VALUES (?,?,?,?,?,?)", rows)
-        return len(rows)
+            return len(rows)
+
+        return self.submit(write)
 
     def n_tracker_samples(self) -> int:
         return self._one("SELECT COUNT(*) AS n FROM tracker_samples")["n"]
