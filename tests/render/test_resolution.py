@@ -98,7 +98,7 @@ def test_work_model_counts_the_circle(method):
 
 def test_upsampling_blur_kernel_by_hand(gl, method):
     # One low-resolution texel i lit (scale 0.5: 128x72 -> 256x144). The blur (blur.frag) at low
-    # resolution: four bilinear taps at (+-1/2, +-1/2) texel = the binomial [1/4, 1/2, 1/4] per axis.
+    # resolution: the binomial [1/4, 1/2, 1/4] per axis, by exact texel fetches.
     # Then one bilinear tap per target pixel x at low-resolution coordinate u = (x + 0.5) / 2 - 0.5
     # of the blurred values b[i-1..i+1] = 1/4, 1/2, 1/4:
     #   x = 2i-3: u = i-1.75, 1/4 of b[i-1]                    -> 1/16
@@ -123,11 +123,11 @@ def test_upsampling_blur_kernel_by_hand(gl, method):
         low.release()
     want_b = np.zeros((lh, lw))
     want_b[j - 1: j + 2, i - 1: i + 2] = np.outer([0.25, 0.5, 0.25], [0.25, 0.5, 0.25])
-    np.testing.assert_allclose(b, want_b, atol=2e-3)  # llvmpipe quantises bilinear weights to 8 bits
+    np.testing.assert_allclose(b, want_b, atol=1e-7)  # exact weights (powers of two)
     k = np.array([1, 3, 5, 7, 7, 5, 3, 1]) / 16
     want = np.zeros((SIZE[1], SIZE[0]))
     want[2 * j - 3: 2 * j + 5, 2 * i - 3: 2 * i + 5] = np.outer(k, k)
-    np.testing.assert_allclose(got, want, atol=2e-3)
+    np.testing.assert_allclose(got, want, atol=2e-3)  # llvmpipe quantises bilinear weights to 8 bits
     assert got.sum() == pytest.approx(4.0, rel=1e-3)
 
 

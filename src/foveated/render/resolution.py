@@ -120,7 +120,7 @@ class ResolutionMethod(SceneMethod):
     def _blur(self, low):
         """The periphery's blur at its own resolution (``blur.frag``) into the "low_blur" target."""
         r = self.renderer
-        tex, fbo = r.target("low_blur", low.size, linear_filter=True)
+        tex, fbo = r.target("low_blur", low.size, linear_filter=True)  # the upsampling's bilinear tap
         fbo.use()
         fbo.viewport = (0, 0, *low.size)
         low.use(0)
