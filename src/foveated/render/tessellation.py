@@ -406,8 +406,8 @@ class TerrainTessellation(Method):
         self.fbo.use()
         ctx.viewport = (0, 0, *self.size_px)
         self.fbo.clear(*self.background, 1.0, depth=1.0)
-        ctx.enable(moderngl.DEPTH_TEST)
-        ctx.disable(moderngl.CULL_FACE)
+        ctx.enable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
+        ctx.cull_face = "back"   # slopes facing away from the camera (terrain.tese makes the upper side the front)
         ctx.patch_vertices = 1
         self._levels.bind_to_storage_buffer(0)
         self._height.use(0)
@@ -418,7 +418,7 @@ class TerrainTessellation(Method):
                 self._vao.render(moderngl.PATCHES, vertices=count, first=first)
         finally:
             ctx.wireframe = False
-            ctx.disable(moderngl.DEPTH_TEST)
+            ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
 
     def count_primitives(self, layout: FoveationLayout, variant: str, quality) -> int:
         """Draw one frame inside a primitives-generated query and return the GPU's count."""

@@ -8,8 +8,12 @@
 //
 // Equal spacing: with integer levels both tiles of a shared edge place its vertices at
 // the same parameters k/n, and the grid position origin + (u, v) is exact in float.
+//
+// Winding: u runs along +x and v along +z, so a triangle counter-clockwise in (u, v) is
+// clockwise seen from above (+y); `cw` makes the upper side the front face, and the
+// renderer culls back faces (slopes facing away from the camera are never visible).
 
-layout(quads, equal_spacing, ccw) in;
+layout(quads, equal_spacing, cw) in;
 
 patch in vec2 p_origin;
 patch in float p_level;
