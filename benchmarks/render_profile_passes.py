@@ -14,6 +14,12 @@ other pass cost exactly its share: fixed/reference + ideal * (1 - fixed_ref/refe
 fixed_ref is what those passes cost in the reference frame (0 for the upsampling, which the
 reference frame has not).
 
+For resolution the reference frame's two passes are also timed restricted to the inset's
+rectangle (the G-buffer pass with a scissor, the lighting pass with that viewport):
+``reference_in_window``, the cost of the window's pixels in the reference frame. Its share of
+the reference frame against the window's share of the pixels shows how much more (or less)
+a foveal pixel costs than the average one in this scene.
+
 Usage::
 
     .venv/bin/python benchmarks/render_profile_passes.py [--size 1920 1080] [--frames 3]
@@ -73,6 +79,42 @@ def profile(method, layout, frames: int, warmup: int = 1) -> dict:
                     for name, v in d.items()} for label, d in samples.items()}
 
 
+def window_cost(method, layout, frames: int) -> dict:
+    """The reference frame's passes restricted to the inset rectangle (resolution only), medians."""
+    from foveated.render.context import get_context
+    from foveated.render.resolution import inset_rect
+
+    ctx = get_context()
+    r = method.renderer
+    x0, y0, x1, y1 = inset_rect(layout)
+    vp = (x0, y0, x1 - x0, y1 - y0)
+    gb = r.gbuffer(method.size_px)
+    out = r.target("out", method.size_px, linear_filter=True)[1]
+
+    def gbuffer(rect):
+        gb.clear(rect)
+        gb.fbo.use()
+        gb.fbo.scissor = rect
+        try:
+            r.draw_gbuffer(gb, method.proj, clear=False)
+        finally:
+            gb.fbo.scissor = None
+
+    # the scissored pass still transforms and bins all the geometry: "geometry" (a 1-pixel scissor) measures that
+    steps = [("gbuffer", lambda: gbuffer(vp)), ("geometry", lambda: gbuffer((x0, y0, 1, 1))),
+             ("lighting", lambda: r.draw_lighting(gb, out, viewport=vp))]
+    samples: dict = {n: [] for n, _ in steps}
+    for it in range(1 + frames):
+        for n, fn in steps:
+            t = _time(ctx, fn)
+            if it:
+                samples[n].append(t)
+    res = {n: {"wall_ms": statistics.median(w for w, _ in v), "cpu_ms": statistics.median(c for _, c in v)}
+           for n, v in samples.items()}
+    res["rect_px"] = (x1 - x0) * (y1 - y0)
+    return res
+
+
 def run(args) -> dict:
     from foveated.render.base import get_method
     from foveated.render.context import is_software, renderer_info
@@ -96,6 +138,7 @@ def run(args) -> dict:
         try:
             prof = profile(method, layout, args.frames)
             ideal = {q: method.ideal_work_ratio(layout, q) for q in QUALITIES}
+            window = window_cost(method, layout, args.frames) if name == "resolution" else None
         finally:
             method.release()
         summary = {}
@@ -113,6 +156,12 @@ def run(args) -> dict:
                           "amdahl_ratio": amdahl}
         out["methods"][name] = {"passes": prof, "reference_total": ref_total, "summary": summary,
                                 "fixed_passes": list(FIXED[name])}
+        if window is not None:
+            window["cost_share_of_reference"] = (window["gbuffer"]["cpu_ms"] - window["geometry"]["cpu_ms"]
+                                                 + window["lighting"]["cpu_ms"]) / ref_total["cpu_ms"]
+            window["pixel_share"] = window["rect_px"] / (size[0] * size[1])
+            window["window_share_fovea_border"] = layout.shares()["fovea"] + layout.shares()["border"]
+            out["methods"][name]["reference_in_window"] = window
         print(f"{name}: reference {ref_total['cpu_ms']:.0f} ms cpu; " + "; ".join(
             f"{q} {s['cpu_ratio']:.3f} (ideal {s['ideal']:.3f}, amdahl {s['amdahl_ratio']:.3f})"
             for q, s in summary.items()), flush=True)
@@ -154,6 +203,15 @@ def write_md(res: dict, path: Path) -> None:
         for q, s in m["summary"].items():
             lines.append(f"| {q} | {s['cpu_ratio']:.3f} | {s['wall_ratio']:.3f} | {s['ideal']:.3f} | "
                          f"{s['fixed_cpu_ms']:.1f} | {s['fixed_share_of_reference']:.3f} | {s['amdahl_ratio']:.3f} |")
+        win = m.get("reference_in_window")
+        if win:
+            lines += ["", f"Reference frame restricted to the inset's rectangle ({win['rect_px']} px, "
+                      f"{win['pixel_share']:.3f} of the pixels; the window itself "
+                      f"{win['window_share_fovea_border']:.3f}):"
+                      f" G-buffer {win['gbuffer']['cpu_ms']:.1f} ms (of which {win['geometry']['cpu_ms']:.1f} ms "
+                      f"transform and binning of all the geometry, as a 1-pixel scissor takes), lighting "
+                      f"{win['lighting']['cpu_ms']:.1f} ms: its pixels cost {win['cost_share_of_reference']:.3f} "
+                      "of the reference frame."]
         lines.append("")
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
 

@@ -10,7 +10,14 @@ full cost, the periphery at its reduced cost: ``s**2`` for resolution, ``N_p / 1
 For SSAO the SSAO pass alone is timed as well (reference pass vs foveated pass on the same
 G-buffer), with its own ideal: the samples the shader really takes (tile rule, interpolated
 border) relative to the reference pass. For resolution the "shaded" ratio (pixels the passes
-shade: periphery at scale s plus the inset's circle) is recorded too.
+shade: periphery at scale s plus the inset's circle) is recorded too, and the full-resolution
+upsampling pass is timed alone.
+
+Amdahl column: the ratio a frame would reach if every pass the method foveates cost exactly
+the ideal, given the work it cannot touch, measured in the same run: for SSAO the G-buffer and
+lighting passes (``f = 1 - ssao_pass_reference / reference``, ``amdahl = f + (1 - f) ideal``);
+for resolution the upsampling to the target, which the reference frame has not
+(``amdahl = ideal + upsample / reference``). It explains a gap; it does not replace the ideal.
 
 Usage::
 
@@ -76,6 +83,8 @@ def run(args) -> dict:
                         m, L = method, layout
                         draws = {"reference": lambda m=m, L=L, q=q: m.draw(L, "reference", q),
                                  "foveated": lambda m=m, L=L, q=q: m.draw(L, "foveated", q)}
+                        if name == "resolution":
+                            draws["upsample"] = dict(m.passes(L, "foveated", q))["upsample"]
                         if name == "ssao":
                             draws["ssao_pass_reference"] = lambda m=m, L=L, q=q: m.draw_ssao(L, "reference", q)
                             draws["ssao_pass_foveated"] = lambda m=m, L=L, q=q: m.draw_ssao(L, "foveated", q)
@@ -107,8 +116,15 @@ def run(args) -> dict:
                                                       stats["ssao_pass_reference"].times_ms, strict=True))
                             row["ssao_sample_ratio"] = method.sample_ratio(layout, q)
                             row["ssao_pass_over_sample_ratio"] = row["ssao_pass_ratio"] / row["ssao_sample_ratio"] - 1
+                            c = cpu if cpu["reference"] else med
+                            fixed = max(0.0, 1.0 - c["ssao_pass_reference"] / c["reference"])
+                            row["untouched_share"] = fixed
+                            row["amdahl_ratio"] = fixed + (1 - fixed) * ideal
                         else:
                             row["work_model"] = method.work_model(layout, q)
+                            c = cpu if cpu["reference"] else med
+                            row["untouched_share"] = c["upsample"] / c["reference"]
+                            row["amdahl_ratio"] = ideal + row["untouched_share"]
                         paper = PAPER_TABLE4.get((name, q))
                         if paper is not None:
                             row["paper_ratio"] = paper
@@ -154,11 +170,14 @@ def write_md(res: dict, path: Path) -> None:
         "other load. ideal = fovea+border at full cost + periphery at s^2 (resolution) or N_p/128 (SSAO); "
         "'vs ideal' uses cpu where recorded, else the wall ratio. For SSAO, 'pass' is the SSAO pass alone "
         "(cpu, else wall) and 'samples' the samples it really takes relative to the reference pass; for "
-        "resolution 'shaded' is the pixels the passes shade relative to the reference.",
+        "resolution 'shaded' is the pixels the passes shade relative to the reference. 'fixed' = the share of a "
+        "reference frame's cost (cpu) the method cannot touch (SSAO: G-buffer + lighting; resolution: the "
+        "full-resolution upsampling, which the foveated frame adds); amdahl = the ratio with every foveated pass "
+        "at exactly the ideal and the fixed work as measured.",
         "",
         "| size | method | quality | fixation | ref ms | fov ms | ratio | pairs | cpu | ideal | vs ideal | pass | "
-        "samples / shaded | paper |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "samples / shaded | fixed | amdahl | cpu vs amdahl | paper |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in res["rows"]:
         t = r["timing_ms"]
@@ -168,12 +187,16 @@ def write_md(res: dict, path: Path) -> None:
         pas = f"{pas:.3f}" if pas is not None else ""
         smp = f"{r['ssao_sample_ratio']:.3f}" if "ssao_sample_ratio" in r else \
             f"shaded {r['work_model']['shaded_ratio']:.3f}"
+        fixed = f"{r['untouched_share']:.3f}" if "untouched_share" in r else ""
+        amd = f"{r['amdahl_ratio']:.3f}" if "amdahl_ratio" in r else ""
+        vs_amd = f"{best / r['amdahl_ratio'] - 1:+.0%}" if "amdahl_ratio" in r else ""
         lines.append(f"| {r['size'][0]}x{r['size'][1]} | {r['method']} | {r['quality']} | "
                      f"({r['fixation'][0]:.0f}, {r['fixation'][1]:.0f}) | {t['reference']['median']:.1f} | "
                      f"{t['foveated']['median']:.1f} | {r['ratio']:.3f} | "
                      f"{r.get('pair_ratio_median', float('nan')):.3f} | "
                      f"{'' if cpu is None else f'{cpu:.3f}'} | {r['ideal_work_ratio']:.3f} | "
-                     f"{best / r['ideal_work_ratio'] - 1:+.0%} | {pas} | {smp} | {r.get('paper_ratio', '')} |")
+                     f"{best / r['ideal_work_ratio'] - 1:+.0%} | {pas} | {smp} | {fixed} | {amd} | {vs_amd} | "
+                     f"{r.get('paper_ratio', '')} |")
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
 
 
