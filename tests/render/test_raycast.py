@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from foveated.errors import FoveatedError
-from foveated.render.raycast import HEAD_ENVELOPE_M, REFINE_STEPS, RayCast, steps_map
+from foveated.render.raycast import HEAD_ENVELOPE_M, REFINE_STEPS, RayCast, camera_basis, steps_map
 from foveated.render.scenes.panorama import (
     FACE_BASES,
     LayeredPanorama,
@@ -57,17 +57,35 @@ def test_shaders_are_listed():
     assert {"raycast.vert", "raycast.frag", "panorama_capture.vert", "panorama_capture.frag"} <= names
 
 
-def test_face_bases_match_the_shader():
-    # The shader's constant face bases are FACE_BASES (parsed from the GLSL source).
-    import re
-
-    from foveated.render.shaders import source
-
-    src = source("raycast.frag")
-    for name, col in (("FACE_F", 0), ("FACE_R", 1), ("FACE_U", 2)):
-        body = re.search(name + r"\[6\] = vec3\[6\]\((.*?)\);", src, re.S).group(1)
-        vecs = np.array([[float(x) for x in v.split(",")] for v in re.findall(r"vec3\(([^)]*)\)", body)])
-        np.testing.assert_array_equal(vecs, FACE_BASES[:, col])
+@pytest.mark.parametrize("view", [(0.0, 0.0), (90.0, 0.0), (180.0, 0.0), (-90.0, 0.0), (30.0, 75.0), (-30.0, -75.0)])
+def test_shader_cube_lookup_follows_face_bases(display, view):
+    # A background whose colour is 0.5 + 0.5 * (the texel's direction, from FACE_BASES): seen from
+    # the capture centre, every pixel must show its own ray direction, on all six faces. A face
+    # index, sign or axis of the shader's lookup that disagreed with FACE_BASES shows as an error ~1.
+    n = 32
+    dirs = face_directions(n).astype(np.float32)             # (6, n, n, 3)
+    color = np.zeros((2, 6, n, n, 4), np.float32)
+    color[1, ..., :3] = 0.5 + 0.5 * dirs
+    color[1, ..., 3] = 1.0
+    depth = np.full((2, 6, n, n), np.inf, np.float32)
+    depth[1] = 3.0
+    m = RayCast((W, H), display, content=LayeredPanorama(color, depth), view_deg=view)
+    try:
+        lay = FoveationLayout.from_display(display, (W / 2, H / 2))
+        img = m.render(lay, "reference", "reference")
+        basis = camera_basis(*view)
+    finally:
+        m.release()
+    x = ((np.arange(W) + 0.5) / W * 2 - 1) * m.tan_half[0]
+    y = (1 - (np.arange(H) + 0.5) / H * 2) * m.tan_half[1]
+    cam = np.stack(np.broadcast_arrays(x[None, :], y[:, None], -1.0), -1)
+    ray = cam @ basis.T
+    ray /= np.linalg.norm(ray, axis=-1, keepdims=True)
+    err = np.abs(img - (0.5 + 0.5 * ray)).max(-1)
+    # Bilinear interpolation of the texel directions: error ~1e-3 inside a face, up to half a texel
+    # (~1/n) where a face edge clamps; float16 colours add ~5e-4.
+    assert err.max() < 1.0 / n
+    assert err.mean() < 3e-3
 
 
 # -- generated content -----------------------------------------------------------------------------

@@ -44,34 +44,45 @@ layout(location = 0) out vec4 frag_color;
 layout(location = 1) out vec4 frag_hit;
 #endif
 
-// Face bases (forward, right, up) of foveated.render.scenes.panorama.FACE_BASES.
-const vec3 FACE_F[6] = vec3[6](vec3(1, 0, 0), vec3(-1, 0, 0), vec3(0, 1, 0), vec3(0, -1, 0), vec3(0, 0, 1),
-                               vec3(0, 0, -1));
-const vec3 FACE_R[6] = vec3[6](vec3(0, 0, 1), vec3(0, 0, -1), vec3(-1, 0, 0), vec3(-1, 0, 0), vec3(-1, 0, 0),
-                               vec3(1, 0, 0));
-const vec3 FACE_U[6] = vec3[6](vec3(0, 1, 0), vec3(0, 1, 0), vec3(0, 0, -1), vec3(0, 0, 1), vec3(0, 1, 0),
-                               vec3(0, 1, 0));
-
+// Cube face and face coordinates of direction d, for the face bases (forward F, right R,
+// up U) of foveated.render.scenes.panorama.FACE_BASES:
+//   0: +x  F (1,0,0)  R (0,0,1)   U (0,1,0)      1: -x  F (-1,0,0) R (0,0,-1) U (0,1,0)
+//   2: +y  F (0,1,0)  R (-1,0,0)  U (0,0,-1)     3: -y  F (0,-1,0) R (-1,0,0) U (0,0,1)
+//   4: +z  F (0,0,1)  R (-1,0,0)  U (0,1,0)      5: -z  F (0,0,-1) R (1,0,0)  U (0,1,0)
+// st = (d.R, d.U) / d.F; every basis vector has one nonzero component (+-1), so each dot product
+// is one signed component of d, written out here as selects: no per-lane indexing into constant
+// arrays (a gather per lane on a SIMD software rasteriser), same values bit for bit.
 vec3 face_coord(vec3 d) {
     vec3 a = abs(d);
-    int f;
-    if (a.x >= a.y && a.x >= a.z) {
-        f = d.x > 0.0 ? 0 : 1;
-    } else if (a.y >= a.z) {
-        f = d.y > 0.0 ? 2 : 3;
+    bool xm = a.x >= a.y && a.x >= a.z;
+    bool ym = !xm && a.y >= a.z;
+    float f, s, t, den;
+    if (xm) {
+        f = d.x > 0.0 ? 0.0 : 1.0;
+        s = d.x > 0.0 ? d.z : -d.z;
+        t = d.y;
+        den = d.x > 0.0 ? d.x : -d.x;
+    } else if (ym) {
+        f = d.y > 0.0 ? 2.0 : 3.0;
+        s = -d.x;
+        t = d.y > 0.0 ? -d.z : d.z;
+        den = d.y > 0.0 ? d.y : -d.y;
     } else {
-        f = d.z > 0.0 ? 4 : 5;
+        f = d.z > 0.0 ? 4.0 : 5.0;
+        s = d.z > 0.0 ? -d.x : d.x;
+        t = d.y;
+        den = d.z > 0.0 ? d.z : -d.z;
     }
-    vec2 st = vec2(dot(d, FACE_R[f]), dot(d, FACE_U[f])) / dot(d, FACE_F[f]);
-    return vec3(st * 0.5 + 0.5, float(f));
+    return vec3(vec2(s, t) / den * 0.5 + 0.5, f);
 }
 
 // Inside solid matter: beyond the background, or behind an odd number of object layers.
-bool inside(vec3 p) {
+// Also returns the lookup (face coordinates, layer depths), which the shading of a hit reuses.
+bool inside(vec3 p, out vec3 fc, out vec4 a, out vec4 b) {
     float rho = length(p);
-    vec3 fc = face_coord(p / rho);
-    vec4 a = texture(u_depth_a, fc);
-    vec4 b = texture(u_depth_b, fc);
+    fc = face_coord(p / rho);
+    a = texture(u_depth_a, fc);
+    b = texture(u_depth_b, fc);
     if (rho >= b.w) {
         return true;
     }
@@ -87,16 +98,23 @@ void main() {
     vec2 ndc = vec2((px.x + 0.5) / u_size.x * 2.0 - 1.0, 1.0 - (px.y + 0.5) / u_size.y * 2.0);
     vec3 dir = normalize(u_cam * vec3(ndc * u_tan_half, -1.0));
 
-    // Linear search (Policarpo & Oliveira 2006, Sec. 3), uniform in disparity 1/t.
+    // Linear search (Policarpo & Oliveira 2006, Sec. 3), uniform in disparity 1/t. Its last
+    // step lies at t_far, beyond the background from every head position in the envelope, so
+    // every ray hits: the lookup at the hit (fc_in, a_in, b_in) is always one the search made.
     float s_near = 1.0 / u_t_near;
     float s_far = 1.0 / u_t_far;
     float t_out = u_t_near;
     float t_in = u_t_far;
     int taken = steps;
+    vec3 fc, fc_in = vec3(0.0);
+    vec4 a, b, a_in = vec4(0.0), b_in = vec4(0.0);
     for (int i = 1; i <= steps; ++i) {
         float t = 1.0 / mix(s_near, s_far, float(i) / float(steps));
-        if (inside(u_head + t * dir)) {
+        if (inside(u_head + t * dir, fc, a, b)) {
             t_in = t;
+            fc_in = fc;
+            a_in = a;
+            b_in = b;
             taken = i;
             break;
         }
@@ -105,30 +123,35 @@ void main() {
     // Binary refinement between the last point outside and the first inside.
     for (int j = 0; j < u_refine; ++j) {
         float mid = 0.5 * (t_out + t_in);
-        if (inside(u_head + mid * dir)) {
+        if (inside(u_head + mid * dir, fc, a, b)) {
             t_in = mid;
+            fc_in = fc;
+            a_in = a;
+            b_in = b;
         } else {
             t_out = mid;
         }
     }
-    vec3 p = u_head + t_in * dir;
-    float rho = length(p);
-    vec3 fc = face_coord(p / rho);
-    vec4 a = texture(u_depth_a, fc);
-    vec4 b = texture(u_depth_b, fc);
-    float depths[8] = float[8](a.x, a.y, a.z, a.w, b.x, b.y, b.z, b.w);
-    int layer = u_layers - 1;
-    float best = abs(b.w - rho);
-    for (int k = 0; k < u_layers - 1; ++k) {
-        float e = abs(depths[k] - rho);
-        if (e < best) {
-            best = e;
-            layer = k;
-        }
+    // Shade with the layer whose depth is nearest the hit (the background on a tie, else the
+    // frontmost such layer). Layers absent from the content hold 1e30 and never win. Written
+    // as vector operations and selects rather than a loop indexing a per-lane array.
+    float rho = length(u_head + t_in * dir);
+    vec4 ea = abs(a_in - rho);
+    vec3 eb = abs(b_in.xyz - rho);
+    float e_min = min(min(min(ea.x, ea.y), min(ea.z, ea.w)), min(min(eb.x, eb.y), eb.z));
+    float layer = float(u_layers - 1);
+    if (e_min < abs(b_in.w - rho)) {
+        layer = eb.z == e_min ? 6.0 : layer;
+        layer = eb.y == e_min ? 5.0 : layer;
+        layer = eb.x == e_min ? 4.0 : layer;
+        layer = ea.w == e_min ? 3.0 : layer;
+        layer = ea.z == e_min ? 2.0 : layer;
+        layer = ea.y == e_min ? 1.0 : layer;
+        layer = ea.x == e_min ? 0.0 : layer;
     }
-    vec4 c = texture(u_color, vec3(fc.xy, fc.z * float(u_layers) + float(layer)));
+    vec4 c = texture(u_color, vec3(fc_in.xy, fc_in.z * float(u_layers) + layer));
     frag_color = vec4(c.rgb / max(c.a, 1e-4), 1.0);
 #ifdef OUTPUT_HIT
-    frag_hit = vec4(t_in, float(layer), float(steps), float(taken));
+    frag_hit = vec4(t_in, layer, float(steps), float(taken));
 #endif
 }
