@@ -97,36 +97,37 @@ def test_work_model_counts_the_circle(method):
 
 
 def test_upsampling_blur_kernel_by_hand(gl, method):
-    # One low-resolution texel i lit (scale 0.5: 128x72 -> 256x144). The blur (blur.frag) at low
-    # resolution: the binomial [1/4, 1/2, 1/4] per axis, by exact texel fetches.
-    # Then one bilinear tap per target pixel x at low-resolution coordinate u = (x + 0.5) / 2 - 0.5
-    # of the blurred values b[i-1..i+1] = 1/4, 1/2, 1/4:
-    #   x = 2i-3: u = i-1.75, 1/4 of b[i-1]                    -> 1/16
-    #   x = 2i-2: u = i-1.25, 3/4 of b[i-1]                    -> 3/16
-    #   x = 2i-1: u = i-0.75, 3/4 b[i-1] + 1/4 b[i]            -> 5/16
-    #   x = 2i:   u = i-0.25, 1/4 b[i-1] + 3/4 b[i]            -> 7/16   (and mirrored to 2i+4)
+    # One low-resolution texel (i, j) lit (scale 0.5: 128x72 -> 256x144). The blur (blur.frag): a
+    # bilinear tap at the corner of texels k, k+1, i.e. A[k] = (f[k] + f[k+1]) / 2, so 1/2 in
+    # A[i-1] and A[i] per axis (1/4 each in 2-D). The upsampling taps A bilinearly at
+    # low-resolution coordinate u - 1/2, u = (x + 0.5) / 2 - 0.5 for target pixel x; per axis that
+    # is the mean of two bilinear taps of f at u -+ 1/2, for x = 2i-2 .. 2i+3:
+    #   x = 2i-2: u = i-1.25, taps i-1.75 (0), i-0.75 (0.25)        -> 0.125
+    #   x = 2i-1: u = i-0.75, taps i-1.25 (0), i-0.25 (0.75)        -> 0.375
+    #   x = 2i:   u = i-0.25, taps i-0.75 (0.25), i+0.25 (0.75)     -> 0.5   (and mirrored)
     # and 0 elsewhere; the 2-D kernel is the outer product (sum 4 = 1/s^2: energy kept).
     ctx = gl
     lw, lh = method.low_size(0.5)
     i, j = 40, 30
     img = np.zeros((lh, lw, 4), np.float32)
     img[j, i, :3] = 1.0
+    img[..., 3] = 1.0
     low = ctx.texture((lw, lh), 4, data=img.tobytes(), dtype="f4")
     low.filter = (ctx.LINEAR, ctx.LINEAR)
     low.repeat_x = low.repeat_y = False
     try:
         blurred = method._blur(low)
-        b = np.frombuffer(blurred.read(), np.float32).reshape(lh, lw, 4)[:, :, 0]
+        b = np.frombuffer(blurred.read(), np.float32).reshape(lh, lw, 4)[:, :, 0]  # GL rows (j from the bottom)
         out = method._upsample(blurred)
-        got = np.frombuffer(out.read(), np.float32).reshape(SIZE[1], SIZE[0], 4)[:, :, 0]  # GL rows
+        got = np.frombuffer(out.read(), np.float32).reshape(SIZE[1], SIZE[0], 4)[:, :, 0]
     finally:
         low.release()
     want_b = np.zeros((lh, lw))
-    want_b[j - 1: j + 2, i - 1: i + 2] = np.outer([0.25, 0.5, 0.25], [0.25, 0.5, 0.25])
-    np.testing.assert_allclose(b, want_b, atol=1e-7)  # exact weights (powers of two)
-    k = np.array([1, 3, 5, 7, 7, 5, 3, 1]) / 16
+    want_b[j - 1: j + 1, i - 1: i + 1] = 0.25
+    np.testing.assert_allclose(b, want_b, atol=1e-7)  # weights 1/2: exact in 8-bit bilinear weights
+    k = np.array([0.125, 0.375, 0.5, 0.5, 0.375, 0.125])
     want = np.zeros((SIZE[1], SIZE[0]))
-    want[2 * j - 3: 2 * j + 5, 2 * i - 3: 2 * i + 5] = np.outer(k, k)
+    want[2 * j - 2: 2 * j + 4, 2 * i - 2: 2 * i + 4] = np.outer(k, k)
     np.testing.assert_allclose(got, want, atol=2e-3)  # llvmpipe quantises bilinear weights to 8 bits
     assert got.sum() == pytest.approx(4.0, rel=1e-3)
 

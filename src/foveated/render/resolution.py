@@ -6,9 +6,11 @@ times each):
 1. **periphery**: the whole field of view rendered (G-buffer + deferred lighting) at scale
    ``s`` of the target resolution, ``round(s W) x round(s H)`` pixels (Table 1: low 0.25,
    medium 0.5, high 0.75, reference 1.0);
-2. **blur**, at the periphery's own resolution: the minor Gaussian blur, a 3x3 binomial
-   kernel (``blur.frag``);
-3. **upsample** to the target: one bilinear tap per target pixel (``composite.frag``);
+2. **blur**, at the periphery's own resolution: a 2x2 box, one bilinear tap per low-resolution
+   pixel (``blur.frag``);
+3. **upsample** to the target: one bilinear tap per target pixel, half a low-resolution texel
+   back (``composite.frag``). With 2. it is the minor blur: per axis the mean of two bilinear
+   taps at +-1/2 low-resolution texel (the tent convolved with a centred 2-texel box);
 4. **fovea**: only the foveal window (radius ``R``, border included) at full density, through
    an off-axis sub-frustum of the pixel rectangle bounding the window's circle; a depth mask
    written first makes the G-buffer pass reject the rectangle's corners outside the circle,
@@ -26,11 +28,14 @@ and border at full cost, the periphery at ``s**2`` of it: ``share_fovea+border +
 share_periphery``. :meth:`work_model` also gives the pixel counts the GPU actually shades,
 and the full-resolution upsampling, which the ideal does not count.
 
-DEVIATION: the paper does not give the blur; here a 3x3 binomial at the periphery's
-resolution (sigma ``1/sqrt(2)`` low-resolution pixel, ``BLUR_SIGMA_LOWRES_PX``) followed by
-the bilinear tent of the upsampling; none at ``s = 1`` (no upsampling to hide). An earlier
-version fused a four-tap blur into a full-resolution composite pass; on llvmpipe that pass
-alone cost 17 % of a reference frame (1080p), the low-resolution blur costs ``s**2`` of it.
+DEVIATION: the paper does not give the blur; here the 2-texel box (variance 1/4 low-resolution
+pixel^2 per axis, ``BLUR_SIGMA_LOWRES_PX = 1/2``) on top of the bilinear tent; none at
+``s = 1`` (no upsampling to hide). An earlier version took the same kernel as four bilinear
+taps per target pixel in one full-resolution composite pass; on llvmpipe that pass alone cost
+17 % of a reference frame (1080p); split as above it is a low-resolution tap (``s**2`` of a
+full-resolution one) and one full-resolution tap: the same image away from the edges (measured:
+max difference 1.3e-6), and within three target pixels of the image's edges the clamp acts on the
+box image instead of on each tap.
 DEVIATION: the inset is blended by fixed-function blending inside its rectangle instead of a
 full-screen composite that reads an inset texture: the same ``mix(periphery, fovea, w)`` up to
 float rounding where ``0 < w < 1``, exactly the inset's value where ``w = 1``.
@@ -50,7 +55,7 @@ from .deferred import read_rgb
 
 __all__ = ["ResolutionMethod", "inset_rect", "BLUR_SIGMA_LOWRES_PX"]
 
-BLUR_SIGMA_LOWRES_PX = math.sqrt(0.5)  # the 3x3 binomial [1 2 1]/4 of blur.frag: variance 1/2 per axis
+BLUR_SIGMA_LOWRES_PX = 0.5  # the centred 2-texel box of blur.frag + composite.frag: variance 1/4 per axis
 MASK_MARGIN_PX = 1.0  # the inset keeps pixels with r < R + margin (the blend uses r < R)
 
 
@@ -84,15 +89,17 @@ class ResolutionMethod(SceneMethod):
         fs = shaders.load("fullscreen.vert")
         self.blur_prog = ctx.program(vertex_shader=fs, fragment_shader=shaders.load("blur.frag"))
         self.blur_vao = ctx.vertex_array(self.blur_prog, [])
-        self.upsample_prog = ctx.program(vertex_shader=fs, fragment_shader=shaders.load("composite.frag"))
-        self.upsample_vao = ctx.vertex_array(self.upsample_prog, [])
+        self.upsample_progs = {blur: ctx.program(vertex_shader=fs, fragment_shader=shaders.load(
+            "composite.frag", BLUR=blur)) for blur in (True, False)}
+        self.upsample_vaos = {b: ctx.vertex_array(p, []) for b, p in self.upsample_progs.items()}
         self.inset_lighting = r.lighting_program(FOVEA_BLEND=True)
         self.inset_lighting_vao = ctx.vertex_array(self.inset_lighting, [])
         self.mask_prog = ctx.program(vertex_shader=fs, fragment_shader=shaders.load("mask.frag"))
         self.mask_vao = ctx.vertex_array(self.mask_prog, [])
         self.blur_prog["u_image"].value = 0
-        self.upsample_prog["u_periphery"].value = 0
-        for p in (self.upsample_prog, self.inset_lighting, self.mask_prog):
+        for p in self.upsample_progs.values():
+            p["u_periphery"].value = 0
+        for p in (*self.upsample_progs.values(), self.inset_lighting, self.mask_prog):
             p["u_size"].value = tuple(float(v) for v in self.size_px)
         self.proj = r.camera.projection(self.size_px)
         self._out = None
@@ -118,7 +125,7 @@ class ResolutionMethod(SceneMethod):
         return tex
 
     def _blur(self, low):
-        """The periphery's blur at its own resolution (``blur.frag``) into the "low_blur" target."""
+        """The first half of the periphery's blur, at its resolution (``blur.frag``), into "low_blur"."""
         r = self.renderer
         tex, fbo = r.target("low_blur", low.size, linear_filter=True)  # the upsampling's bilinear tap
         fbo.use()
@@ -127,14 +134,14 @@ class ResolutionMethod(SceneMethod):
         self.blur_vao.render(vertices=3)
         return tex
 
-    def _upsample(self, low):
-        """One bilinear tap of ``low`` per target pixel into the "out" target."""
+    def _upsample(self, low, *, blur: bool = True):
+        """One bilinear tap of ``low`` per target pixel into the "out" target (``blur``: of :meth:`_blur`'s image)."""
         r = self.renderer
         out, fbo = r.target("out", self.size_px)
         fbo.use()
         fbo.viewport = (0, 0, *self.size_px)
         low.use(0)
-        self.upsample_vao.render(vertices=3)
+        self.upsample_vaos[blur].render(vertices=3)
         return out
 
     def _fovea_gbuffer(self, layout: FoveationLayout, rect):
@@ -233,15 +240,19 @@ class ResolutionMethod(SceneMethod):
         return (s["fovea"] + s["border"]) + scale * scale * s["periphery"]
 
     def parameters(self) -> dict:
-        return {**super().parameters(), "blur": "3x3 binomial at the periphery's resolution, then bilinear upsampling",
+        return {**super().parameters(),
+                "blur": "2x2 box at the periphery's resolution, bilinear upsampling half a texel back",
                 "blur_sigma_lowres_px": BLUR_SIGMA_LOWRES_PX,
                 "mask_margin_px": MASK_MARGIN_PX}
 
     def release(self) -> None:
-        for o in ("mask_vao", "mask_prog", "blur_vao", "blur_prog", "upsample_vao", "upsample_prog",
-                  "inset_lighting_vao", "inset_lighting"):
+        for o in ("mask_vao", "mask_prog", "blur_vao", "blur_prog", "inset_lighting_vao", "inset_lighting"):
             obj = getattr(self, o, None)
             if obj is not None:
                 obj.release()
                 setattr(self, o, None)
+        for d in ("upsample_vaos", "upsample_progs"):
+            for obj in getattr(self, d, {}).values():
+                obj.release()
+            setattr(self, d, {})
         super().release()

@@ -1,23 +1,16 @@
 #version 430 core
-// Foveated resolution, the periphery's minor Gaussian blur, run at the periphery's own (low)
-// resolution: the 3x3 binomial kernel [1 2 1]^T [1 2 1] / 16 (a Gaussian of sigma 1/sqrt(2)
-// low-resolution pixel), edges clamped. Nine exact texel fetches (on llvmpipe cheaper than four
-// bilinear taps, and without the 8-bit quantisation of bilinear weights). Whole-vec4
-// arithmetic: llvmpipe's sampling takes a slower path for swizzled .rgb fetches (measured).
-// The full-resolution upsampling (composite.frag) is then one bilinear tap.
-uniform sampler2D u_image;   // the low-resolution lit image (alpha 1)
+// Foveated resolution, the periphery's minor blur, first half, at the periphery's own (low)
+// resolution: one bilinear tap at the corner of four texels, i.e. the 2x2 box
+// A[i, j] = mean(f[i..i+1, j..j+1]) (edges clamped), which stands at the position of that
+// corner, half a texel up and right of texel (i, j). The upsampling (composite.frag) samples A
+// half a texel back, so the two together are the box's [1/2 1/2] (centred) convolved with the
+// bilinear tent: per axis the mean of two bilinear taps at +-1/2 low-resolution texel. Two
+// single-tap passes instead of four taps per target pixel; weights 1/2 are exact in llvmpipe's
+// 8-bit bilinear weights. Whole vec4: llvmpipe's sampling takes a slower path for swizzled .rgb.
+uniform sampler2D u_image;   // the low-resolution lit image (alpha 1), bilinear, clamp to edge
 
 out vec4 f_color;
 
 void main() {
-    ivec2 p = ivec2(gl_FragCoord.xy);
-    ivec2 hi = textureSize(u_image, 0) - 1;
-    vec4 s = vec4(0.0);
-    for (int j = -1; j <= 1; ++j) {
-        for (int i = -1; i <= 1; ++i) {
-            float w = float((2 - abs(i)) * (2 - abs(j)));
-            s += w * texelFetch(u_image, clamp(p + ivec2(i, j), ivec2(0), hi), 0);
-        }
-    }
-    f_color = s / 16.0;
+    f_color = texture(u_image, (gl_FragCoord.xy + 0.5) / vec2(textureSize(u_image, 0)));
 }
