@@ -77,7 +77,7 @@ vec3 face_coord(vec3 d) {
 }
 
 // Inside solid matter: beyond the background, or behind an odd number of object layers.
-// Also returns the lookup (face coordinates, layer depths), which the shading of a hit reuses.
+// Also returns the lookup (face coordinates, layer depths), for shading the hit.
 bool inside(vec3 p, out vec3 fc, out vec4 a, out vec4 b) {
     float rho = length(p);
     fc = face_coord(p / rho);
@@ -98,23 +98,18 @@ void main() {
     vec2 ndc = vec2((px.x + 0.5) / u_size.x * 2.0 - 1.0, 1.0 - (px.y + 0.5) / u_size.y * 2.0);
     vec3 dir = normalize(u_cam * vec3(ndc * u_tan_half, -1.0));
 
-    // Linear search (Policarpo & Oliveira 2006, Sec. 3), uniform in disparity 1/t. Its last
-    // step lies at t_far, beyond the background from every head position in the envelope, so
-    // every ray hits: the lookup at the hit (fc_in, a_in, b_in) is always one the search made.
+    // Linear search (Policarpo & Oliveira 2006, Sec. 3), uniform in disparity 1/t.
     float s_near = 1.0 / u_t_near;
     float s_far = 1.0 / u_t_far;
     float t_out = u_t_near;
     float t_in = u_t_far;
     int taken = steps;
-    vec3 fc, fc_in = vec3(0.0);
-    vec4 a, b, a_in = vec4(0.0), b_in = vec4(0.0);
+    vec3 fc;
+    vec4 a, b;
     for (int i = 1; i <= steps; ++i) {
         float t = 1.0 / mix(s_near, s_far, float(i) / float(steps));
         if (inside(u_head + t * dir, fc, a, b)) {
             t_in = t;
-            fc_in = fc;
-            a_in = a;
-            b_in = b;
             taken = i;
             break;
         }
@@ -125,9 +120,6 @@ void main() {
         float mid = 0.5 * (t_out + t_in);
         if (inside(u_head + mid * dir, fc, a, b)) {
             t_in = mid;
-            fc_in = fc;
-            a_in = a;
-            b_in = b;
         } else {
             t_out = mid;
         }
@@ -135,12 +127,16 @@ void main() {
     // Shade with the layer whose depth is nearest the hit (the background on a tie, else the
     // frontmost such layer). Layers absent from the content hold 1e30 and never win. Written
     // as vector operations and selects rather than a loop indexing a per-lane array.
-    float rho = length(u_head + t_in * dir);
-    vec4 ea = abs(a_in - rho);
-    vec3 eb = abs(b_in.xyz - rho);
+    // One more lookup at the hit: cheaper than carrying every step's lookup through the loops
+    // (11 masked copies per step on a SIMD rasteriser cost more than one lookup at 120 steps).
+    vec3 p = u_head + t_in * dir;
+    float rho = length(p);
+    inside(p, fc, a, b);
+    vec4 ea = abs(a - rho);
+    vec3 eb = abs(b.xyz - rho);
     float e_min = min(min(min(ea.x, ea.y), min(ea.z, ea.w)), min(min(eb.x, eb.y), eb.z));
     float layer = float(u_layers - 1);
-    if (e_min < abs(b_in.w - rho)) {
+    if (e_min < abs(b.w - rho)) {
         layer = eb.z == e_min ? 6.0 : layer;
         layer = eb.y == e_min ? 5.0 : layer;
         layer = eb.x == e_min ? 4.0 : layer;
@@ -149,7 +145,7 @@ void main() {
         layer = ea.y == e_min ? 1.0 : layer;
         layer = ea.x == e_min ? 0.0 : layer;
     }
-    vec4 c = texture(u_color, vec3(fc_in.xy, fc_in.z * float(u_layers) + layer));
+    vec4 c = texture(u_color, vec3(fc.xy, fc.z * float(u_layers) + layer));
     frag_color = vec4(c.rgb / max(c.a, 1e-4), 1.0);
 #ifdef OUTPUT_HIT
     frag_hit = vec4(t_in, layer, float(steps), float(taken));
