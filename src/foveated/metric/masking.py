@@ -12,6 +12,10 @@ Per band b and orientation o, with ``n_f = 2^-(b-1)`` (``band_norm = 1 / n_f``):
 
 ``N_nCSF = 1 / CSF_b`` is the neural threshold; the base band uses ``N_nCSF = 1``. In the
 foveated metric ``CSF_b`` is the foveated one everywhere here.
+
+Speed: constant factors are folded into the scalars (``(m n_f)^q = n_f^q m^q``), and with
+``inplace=True`` (no gradient wanted) the arithmetic reuses its temporaries instead of
+allocating a new full-size tensor per operation. Both forms compute the same expressions.
 """
 
 from __future__ import annotations
@@ -21,32 +25,66 @@ import torch.nn.functional as F
 
 from .resize import imresize
 
-__all__ = ["band_response", "band_terms", "mutual_masking", "sign_pow"]
+__all__ = ["band_d", "band_terms", "box3_mean", "mutual_masking", "sign_pow", "transduce"]
 
 
-def sign_pow(x: torch.Tensor, e: float) -> torch.Tensor:
-    return torch.sign(x) * x.abs() ** e
+def sign_pow(x: torch.Tensor, e: float, scale: float = 1.0, *, inplace: bool = False) -> torch.Tensor:
+    """``scale * sign(x) |x|^e``; with ``inplace`` ``x`` itself is overwritten (and returned)."""
+    if inplace:
+        a = x.abs().pow_(e)
+        if scale != 1.0:
+            a.mul_(scale)
+        return torch.copysign(a, x, out=x)
+    return torch.sign(x) * (x.abs() ** e) * scale
+
+
+def box3_mean(m: torch.Tensor) -> torch.Tensor:
+    """3 x 3 mean of ``(..., H, W)`` with zeros outside and the same size (MATLAB ``conv2(m, ones(3)/9, 'same')``).
+
+    Separable: two 3-tap sums of shifted slices (cheaper on the CPU than a pooling kernel).
+    """
+    p = F.pad(m, (1, 1, 1, 1))
+    r = p[..., :-2, :] + p[..., 1:-1, :]
+    r += p[..., 2:, :]
+    out = r[..., :-2] + r[..., 1:-1]
+    out += r[..., 2:]
+    return out.mul_(1.0 / 9.0)
 
 
 def mutual_masking(t: torch.Tensor, r: torch.Tensor) -> torch.Tensor:
-    """``box3(min(|t|, |r|))`` per channel, ``(C, H, W)`` in and out (zero padding, 'same' size)."""
-    m = torch.minimum(t.abs(), r.abs())[:, None]
-    # 3 x 3 mean with zeros outside = MATLAB conv2(m, ones(3)/9, 'same')
-    return F.avg_pool2d(m, 3, stride=1, padding=1, count_include_pad=True)[:, 0]
+    """``box3(min(|t|, |r|))`` per channel, ``(..., H, W)`` in and out (zero padding, 'same' size)."""
+    return box3_mean(torch.minimum(t.abs(), r.abs()))
 
 
-def band_terms(diff, masks, b, b_count, par):
+def _neighbour(masks, k, n_o, size):
+    """Mask of band ``k`` (0-based) seen by the ``n_o`` orientations of a band of ``size``, >= 0.
+
+    A one-channel band (hi0, base) serves every orientation; of a four-orientation band a
+    one-channel band sees orientation 0 (as in the original). The result broadcasts against
+    ``(n_o, h, w)`` and may be a view of ``masks[k]`` (never modify it).
+    """
+    src = masks[k]
+    if src.shape[-3] > n_o:
+        src = src[:n_o]
+    if tuple(src.shape[-2:]) == tuple(size):
+        return src                                          # masks are >= 0 already
+    return imresize(src, size).clamp_min_(0)                # bicubic overshoot below 0 is clipped
+
+
+def band_terms(diff, masks, b, b_count, par, *, inplace: bool = False):
     """The parts of band ``b`` (1-based) that do not depend on the CSF: ``(ex, M_q)``.
 
     ``ex`` is the excitation and ``M_q`` the masking signal such that, with ``N_nCSF = 1/CSF``,
     ``N_mask = band_norm CSF^q M_q`` - the paper's three masking terms each scale with
     ``(1 / N_nCSF)^q``, so the CSF factors out (the same numbers, fewer operations per fixation).
-    ``M_q`` is None without masking. ``diff`` and the masks are ``(C_b, H_b, W_b)``.
+    ``M_q`` is None without masking. ``diff`` and the masks are ``(C_b, H_b, W_b)``; with
+    ``inplace`` ``diff`` is overwritten by ``ex``.
     """
     p = 10.0 ** par["mask_p"]
     q = 10.0 ** par["mask_q"]
     band_norm = 2.0 ** (b - 1)                               # = 1 / n_f (Mantiuk 2011)
-    ex = sign_pow(diff / band_norm, p) * band_norm           # excitation
+    # sign(d / bn) |d / bn|^p bn = sign(d) |d|^p bn^(1 - p)
+    ex = sign_pow(diff, p, band_norm ** (1.0 - p), inplace=inplace)   # excitation
     if not par["do_masking"]:
         return ex, None
     k_self = 10.0 ** par["mask_self"]
@@ -54,37 +92,60 @@ def band_terms(diff, masks, b, b_count, par):
     k_xn = 10.0 ** par["mask_xn"]
     m = masks[b - 1]
     size = m.shape[-2:]
-    n_o = m.shape[0]
-    xn = torch.zeros_like(m)
-    if b > 1:                                                # the finer neighbour
-        lower = masks[b - 2]
-        src = lower[[min(o, lower.shape[0] - 1) for o in range(n_o)]]
-        xn = xn + imresize(src, size).clamp_min(0) / (band_norm / 2)
-    if b < b_count - 1:                                      # the coarser neighbour (not the base band)
-        upper = masks[b]
-        src = upper[[min(o, upper.shape[0] - 1) for o in range(n_o)]]
-        xn = xn + imresize(src, size).clamp_min(0) / (band_norm * 2)
-    band_xo = (m.sum(dim=0, keepdim=True) - m).clamp_min(0)  # the other orientations of this band
-    M_q = (k_self * (m / band_norm) ** q + k_xo * (band_xo / band_norm) ** q
-           + k_xn * xn ** q)                                 # Mantiuk 2011, Eq. 15-17 (HDR-VDP 2.2 form)
+    n_o = m.shape[-3]
+    terms = []
+    if b > 1:                                                # the finer neighbour, weight 2 n_f
+        terms.append((_neighbour(masks, b - 2, n_o, size), 2.0 / band_norm))
+    if b < b_count - 1:                                      # the coarser neighbour (not the base band), n_f / 2
+        terms.append((_neighbour(masks, b, n_o, size), 0.5 / band_norm))
+    xn = None
+    for t, w in terms:
+        if xn is None:
+            xn = t * w
+        elif inplace and xn.shape == torch.broadcast_shapes(xn.shape, t.shape):
+            xn.add_(t, alpha=w)
+        else:
+            xn = torch.add(xn, t, alpha=w)
+    band_xo = m.sum(dim=-3, keepdim=True) - m                # the other orientations of this band
+    # Mantiuk 2011, Eq. 15-17 (HDR-VDP 2.2 form): k_self (m/bn)^q + k_xo (m_xo/bn)^q + k_xn m_xn^q
+    c = band_norm ** -q
+    if inplace:
+        M_q = m.pow(q).mul_(k_self * c)
+        M_q.add_(band_xo.clamp_min_(0).pow_(q), alpha=k_xo * c)
+        if xn is not None:
+            M_q.add_(xn.pow_(q), alpha=k_xn)
+    else:
+        M_q = (k_self * c) * m ** q + (k_xo * c) * band_xo.clamp_min(0) ** q
+        if xn is not None:
+            M_q = M_q + k_xn * xn ** q
     return ex, M_q
 
 
-def band_response(ex, M_q, CSF, b, par):
-    """``(D_transduced, D)`` of band ``b`` for the CSF ``(F, 1, H_b, W_b)`` (the number 1 for the base band).
-
-    ``D = ex / sqrt(N_nCSF^(2p) + N_mask^2)`` (Mantiuk 2011, Eq. 14), then the psychometric
-    transducer ``sign(D) |D n_f|^(beta/p) / n_f``. Both outputs are ``(F, C_b, H_b, W_b)``.
-    """
+def band_d(ex, M_q, CSF, b, par, *, inplace: bool = False):
+    """``D = ex / sqrt(N_nCSF^(2p) + N_mask^2)`` of band ``b`` (Mantiuk 2011, Eq. 14), ``(F, C_b, H_b, W_b)``."""
     p = 10.0 ** par["mask_p"]
     q = 10.0 ** par["mask_q"]
-    pf = 10.0 ** par["psych_func_slope"] / p
     band_norm = 2.0 ** (b - 1)
+    if isinstance(CSF, (int, float)):
+        CSF = torch.as_tensor(float(CSF), dtype=ex.dtype, device=ex.device)
     if M_q is None:
         D = ex * CSF ** p                                    # ex / N_nCSF^p
+    elif inplace and CSF.shape[:-2].numel() == 1:
+        # one CSF map: N_mask = bn CSF^q M_q, D = ex / sqrt(CSF^-2p + N_mask^2), in M_q's storage
+        c2 = CSF.reshape(CSF.shape[-2:])
+        D = M_q.mul_(c2 ** q * band_norm)
+        D.mul_(D).add_(c2 ** (-2 * p)).rsqrt_().mul_(ex)          # Mantiuk 2011, Eq. 14
     else:
         N_mask = band_norm * CSF ** q * M_q
         D = ex / torch.sqrt(CSF ** (-2 * p) + N_mask ** 2)   # Mantiuk 2011, Eq. 14
     if D.ndim == 3:
         D = D[None]
-    return sign_pow(D / band_norm, pf) * band_norm, D
+    return D
+
+
+def transduce(D, b, par, *, inplace: bool = False):
+    """The psychometric transducer ``sign(D) |D n_f|^(beta/p) / n_f`` of band ``b``."""
+    p = 10.0 ** par["mask_p"]
+    pf = 10.0 ** par["psych_func_slope"] / p
+    band_norm = 2.0 ** (b - 1)
+    return sign_pow(D, pf, band_norm ** (1.0 - pf), inplace=inplace)

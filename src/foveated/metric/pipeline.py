@@ -10,6 +10,7 @@ Swafford, N. T., Iglesias-Guitian, J. A., Koniaris, C., Moon, B., Cosker, D. & M
 
 from __future__ import annotations
 
+import contextlib
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -112,7 +113,7 @@ def _resolve_ppd(ppd, display, H, W):
 class _Pathway:
     """Fixation-independent part: optics, photoreceptors, pyramid of test and reference at once."""
 
-    def __init__(self, imgs: torch.Tensor, ppd: float, par, rgb_display: str):
+    def __init__(self, imgs: torch.Tensor, ppd: float, par, rgb_display: str, *, inplace: bool = False):
         # imgs: (2, C, H, W) linear values, index 0 = reference, 1 = test
         self.dtype, self.device = imgs.dtype, imgs.device
         N, C, H, W = imgs.shape
@@ -156,8 +157,62 @@ class _Pathway:
         csf_bb = csf.ncsf(rho_bb[None], torch.log10(L_mean)[:, None, None], par)  # (2, 2hb, 2wb)
         pad = BB[0].mean()
         bands[-1] = optics.fft_filter(BB, csf_bb[..., : wb + 1], (2 * hb, 2 * wb), pad)[:, None]
-        self.bands = bands
+        # what the bands are needed for: test - reference and the mutual masking signal
+        self.masks = [masking.mutual_masking(bd[1], bd[0]) for bd in bands]
+        self.diffs = []
+        for i in range(len(bands)):                                            # free each band once used
+            bd, bands[i] = bands[i], None
+            self.diffs.append(bd[1] - bd[0])
         self.size = (H, W)
+
+
+def _compute(T, R, encoding, ppd_val, par, fixations, alpha, cmf, disp, ecc_model, *, inplace):
+    """``(P_map, C_map, Q)``, each with a leading fixation dimension (1 for the plain metric)."""
+    tdtype, device = T.dtype, T.device
+    C, H, W = T.shape
+    T_lin = colour.decode(T, encoding)
+    R_lin = colour.decode(R, encoding)
+    # pixels that actually differ (> 0.1 %), for the quality correlate
+    diff_mask = ((T_lin.detach() - R_lin.detach()).abs() / R_lin.detach() > 0.001).any(dim=0).to(tdtype)
+
+    path = _Pathway(torch.stack([R_lin, T_lin]), ppd_val, par, par["rgb_display"], inplace=inplace)
+    del T_lin, R_lin
+    diffs, masks = path.diffs, path.masks
+    b_count = len(diffs)
+    log_La = torch.log10(path.L_adapt.mean(dim=0).clamp(1e-5, 1e5))
+    table = torch.as_tensor(csf.csf_table(path.band_freq, par), dtype=tdtype, device=device)
+    sizes = [tuple(d.shape[-2:]) for d in diffs]
+    fmaps = None
+    if fixations is not None:
+        fmaps = foveation.factor_maps(fixations, H, W, sizes, ppd=ppd_val, alpha=alpha, cmf=cmf,
+                                      display=disp, model=ecc_model, dtype=tdtype, device=device)
+    n_fix = 1 if fixations is None else fixations.shape[0]
+    D_bands, Q_loss = [], torch.zeros(n_fix, dtype=tdtype, device=device)
+    lo_la, hi_la = float(csf.CSF_LOG_LA[0]), float(csf.CSF_LOG_LA[-1])
+    for b in range(1, b_count + 1):
+        size = sizes[b - 1]
+        ex, M_q = masking.band_terms(diffs[b - 1], masks, b, b_count, par, inplace=inplace)
+        diffs[b - 1] = None
+        if b == b_count:
+            CSF_b = 1.0                                                        # base band: N_nCSF = 1
+        else:
+            log_La_b = imresize(log_La, size).clamp(lo_la, hi_la)
+            CSF_b = csf.lookup(table[b - 1], log_La_b)[None, None]            # (1, 1, h, w)
+            if fmaps is not None:
+                CSF_b = CSF_b * fmaps[b - 1]                                   # Swafford 2016, Eq. 3
+        D = masking.band_d(ex, M_q, CSF_b, b, par, inplace=inplace)
+        del ex, M_q
+        w_f = pooling.band_quality_weight(path.band_freq[b - 1], par)
+        Q_loss = Q_loss + pooling.quality_term(D, imresize(diff_mask, size), w_f)
+        Dt = masking.transduce(D, b, par, inplace=inplace)
+        del D
+        D_bands.append(Dt.expand(n_fix, *Dt.shape[1:]))
+    masks = None
+    path.masks = path.diffs = None
+    S = path.pyr.reconstruct(D_bands)[:, 0].abs()
+    del D_bands
+    P_map, C_map = pooling.probability(S, par["do_spatial_pooling"])
+    return P_map, C_map, 100.0 - Q_loss
 
 
 def hdrvdp(test, reference, *, ppd=None, display=None, color_encoding: str = "luminance", fixation=None,
@@ -237,45 +292,14 @@ def hdrvdp(test, reference, *, ppd=None, display=None, color_encoding: str = "lu
         if ecc_model == "exact" and disp is None:
             raise FoveatedError("eccentricity_model='exact' needs a display model (display=...)")
 
-    T_lin = colour.decode(T, encoding)
-    R_lin = colour.decode(R, encoding)
-    # pixels that actually differ (> 0.1 %), for the quality correlate
-    diff_mask = ((T_lin.detach() - R_lin.detach()).abs() / R_lin.detach() > 0.001).any(dim=0).to(tdtype)
-
-    path = _Pathway(torch.stack([R_lin, T_lin]), ppd_val, par, par["rgb_display"])
-    bands = path.bands
-    b_count = len(bands)
-    L_adapt = path.L_adapt.mean(dim=0)
-    log_La = torch.log10(L_adapt.clamp(1e-5, 1e5))
-    table = torch.as_tensor(csf.csf_table(path.band_freq, par), dtype=tdtype, device=device)
-    sizes = [tuple(b.shape[-2:]) for b in bands]
-    fmaps = None
-    if fixations is not None:
-        fmaps = foveation.factor_maps(fixations, H, W, sizes, ppd=ppd_val, alpha=alpha, cmf=cmf,
-                                      display=disp, model=ecc_model, dtype=tdtype, device=device)
-    masks = [masking.mutual_masking(b[1], b[0]) for b in bands]
-    n_fix = 1 if fixations is None else fixations.shape[0]
-    D_bands, Q_loss = [], torch.zeros(n_fix, dtype=tdtype, device=device)
-    for b in range(1, b_count + 1):
-        size = sizes[b - 1]
-        diff = bands[b - 1][1] - bands[b - 1][0]
-        ex, M_q = masking.band_terms(diff, masks, b, b_count, par)
-        if b == b_count:
-            CSF_b = 1.0                                                        # base band: N_nCSF = 1
-        else:
-            log_La_b = imresize(log_La, size).clamp(float(csf.CSF_LOG_LA[0]), float(csf.CSF_LOG_LA[-1]))
-            CSF_b = csf.lookup(table[b - 1], log_La_b)[None, None]            # (1, 1, h, w)
-            if fmaps is not None:
-                CSF_b = CSF_b * fmaps[b - 1]                                   # Swafford 2016, Eq. 3
-        Dt, D = masking.band_response(ex, M_q, CSF_b, b, par)
-        D_bands.append(Dt.expand(n_fix, *Dt.shape[1:]))
-        w_f = pooling.band_quality_weight(path.band_freq[b - 1], par)
-        Q_loss = Q_loss + pooling.quality_term(D, imresize(diff_mask, size), w_f)
-    S = path.pyr.reconstruct(D_bands)[:, 0].abs()
-    P_map, C_map = pooling.probability(S, par["do_spatial_pooling"])
+    # Without a gradient to compute, the arithmetic runs in place on its own temporaries.
+    grad = torch.is_grad_enabled() and (T.requires_grad or R.requires_grad)
+    with contextlib.nullcontext() if grad else torch.no_grad():
+        P_map, C_map, Q = _compute(T, R, encoding, ppd_val, par, fixations, alpha, cmf, disp, ecc_model,
+                                   inplace=not grad)
     flatP, flatC = P_map.flatten(1), C_map.flatten(1)
     res = HDRVDPResult(P_map=P_map, C_map=C_map, P_det=flatP.amax(dim=1), C_max=flatC.amax(dim=1),
-                       Q=100.0 - Q_loss, settings={})
+                       Q=Q, settings={})
     if fixations is None or np.ndim(fixation) == 1:
         res.P_map, res.C_map, res.P_det, res.C_max, res.Q = (t[0] for t in
                                                              (res.P_map, res.C_map, res.P_det, res.C_max, res.Q))
@@ -284,7 +308,7 @@ def hdrvdp(test, reference, *, ppd=None, display=None, color_encoding: str = "lu
         "display": None if disp is None else disp.name,
         "color_encoding": encoding,
         "image_size_px": [W, H],
-        "pyramid_levels": b_count - 2,
+        "pyramid_levels": max_pyramid_height(H, W),
         "dtype": dtype,
         "device": str(device),
         "preset": None if preset_info is None else preset_info["name"],
