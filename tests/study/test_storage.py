@@ -79,3 +79,46 @@ def test_closed_store_refuses_answers(tiny_study, tmp_path):
 def test_bad_synchronous_mode(tmp_path):
     with pytest.raises(FoveatedError, match="synchronous"):
         StudyStore(tmp_path / "x.sqlite", synchronous="off")
+
+
+def test_checkpoints_run_in_the_background(tiny_study, tmp_path):
+    """Answers are committed to the WAL only; the checkpoint thread copies them into the database file
+    while the store stays open (a copy of the file alone, without its WAL, has them), and close()
+    leaves no WAL behind."""
+    import shutil
+    import sqlite3
+    import time
+
+    design = load_design(tiny_study)
+    db = tmp_path / "s.sqlite"
+
+    def answered_in_file_alone() -> int:
+        copy = tmp_path / "copy.sqlite"
+        shutil.copyfile(db, copy)
+        con = sqlite3.connect(copy)
+        try:
+            return con.execute("SELECT COUNT(*) FROM trials WHERE response IS NOT NULL").fetchone()[0]
+        except sqlite3.OperationalError:          # not even the schema has been checkpointed yet
+            return 0
+        finally:
+            con.close()
+            copy.unlink()
+
+    store = StudyStore(db)
+    try:
+        p = store.add_participant(design, "P1")
+        for seq in range(7):
+            assert _answer(store, p["id"], seq) is True
+        deadline = time.monotonic() + 10 * StudyStore.CHECKPOINT_EVERY_S
+        while answered_in_file_alone() < 7 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert answered_in_file_alone() == 7
+    finally:
+        store.close()
+    wal = db.with_name(db.name + "-wal")
+    assert not wal.exists() or wal.stat().st_size == 0
+    again = StudyStore(db)
+    try:
+        assert again.next_trial(p["id"]) is None and len(again.export_rows()) == 7
+    finally:
+        again.close()

@@ -15,6 +15,7 @@ every query is filtered by it.
 from __future__ import annotations
 
 import concurrent.futures
+import contextlib
 import csv
 import io
 import json
@@ -135,6 +136,9 @@ class StudyStore:
             self._db.execute("PRAGMA journal_mode=WAL")
             self._db.execute(f"PRAGMA synchronous={synchronous.upper()}")
             self._db.execute("PRAGMA foreign_keys=ON")
+            # Checkpoints (copying the WAL into the database file, and its fsync) run in a thread of their own
+            # (_checkpoint_loop), never inside an answer's commit: an answer waits only for its own WAL append.
+            self._db.execute("PRAGMA wal_autocheckpoint=0")
             self._db.executescript(_SCHEMA)
         except sqlite3.DatabaseError as exc:
             raise FoveatedError(f"cannot open study database {self.path}: {exc}") from None
@@ -146,6 +150,9 @@ class StudyStore:
         self._writer: threading.Thread | None = None
         self._writer_lock = threading.Lock()
         self._closed = False
+        self._stop_checkpoints = threading.Event()
+        self._checkpointer = threading.Thread(target=self._checkpoint_loop, name="study-db-checkpoint", daemon=True)
+        self._checkpointer.start()
 
     def close(self) -> None:
         with self._writer_lock:
@@ -154,13 +161,30 @@ class StudyStore:
         if writer is not None:
             self._jobs.put(None)
             writer.join(30)
+        self._stop_checkpoints.set()
+        self._checkpointer.join(30)
         with self._readers_lock:
             for db in self._readers:
                 db.close()
             self._readers.clear()
         self._local = threading.local()
         with self._lock:
+            with contextlib.suppress(sqlite3.Error):
+                self._db.execute("PRAGMA wal_checkpoint(TRUNCATE)")
             self._db.close()
+
+    CHECKPOINT_EVERY_S = 1.0
+
+    def _checkpoint_loop(self) -> None:
+        """Copy committed WAL frames into the database file about once a second (PASSIVE: never blocks
+        the writer or a reader), on a connection of its own; a last full checkpoint runs in :meth:`close`."""
+        db = sqlite3.connect(str(self.path), check_same_thread=False, timeout=10, isolation_level=None)
+        try:
+            while not self._stop_checkpoints.wait(self.CHECKPOINT_EVERY_S):
+                with contextlib.suppress(sqlite3.Error):     # busy or locked: the next round catches up
+                    db.execute("PRAGMA wal_checkpoint(PASSIVE)").fetchall()
+        finally:
+            db.close()
 
     def _tx(self):
         return _Tx(self._db, self._lock)
