@@ -168,7 +168,9 @@ def test_browser_study_end_to_end(browser_page, tmp_path, cli):
 def test_browser_with_the_eye_tracker_bridge(browser_page, tmp_path):
     """gaze.source = 'bridge': a simulated tracker streams normalised screen coordinates over the bridge;
     the page starts each trial when they reach the cross, and a tracking loss longer than max_loss_ms
-    marks the trial invalid."""
+    marks the trial invalid. The tracker sends its 100 Hz samples in batches of 4 on its own clock
+    (an hour off the page's): stored samples keep the tracker's 10 ms spacing, which stamping on
+    arrival would collapse to the batches' 40 ms rhythm."""
     import threading
     import time
 
@@ -176,8 +178,7 @@ def test_browser_with_the_eye_tracker_bridge(browser_page, tmp_path):
 
     page = browser_page
     # longer phases and loss allowance than the mouse test: on a loaded machine the tracker thread, the server and
-    # the page can each stall for a while (bridge samples are stamped on arrival at the page), which must not read
-    # as a lost eye. The lost trial loses the eye for image 1 + ISI + image 2 = 1350 ms, far beyond max_loss_ms;
+    # the page can each stall for a while, which must not read as a lost eye. The lost trial loses the eye for image 1 + ISI + image 2 = 1350 ms, far beyond max_loss_ms;
     # a cold first trial in CI stalled past 300 ms once, hence 500.
     study = write_study(tmp_path / "study", fixations=((16, 18),), extra_study="reference_controls = 0",
                         image_ms=600, isi_ms=150, max_loss_ms=500)
@@ -185,15 +186,19 @@ def test_browser_with_the_eye_tracker_bridge(browser_page, tmp_path):
     design = load_design(study)
     assert len(trial_list(design, "P01")) == 4
     LOST_TRIAL = 2
+    TRACKER_CLOCK_MS = 3.6e6 + 123.0
     target = {"x": 0.0, "y": 0.0, "valid": True}      # a corner: far from every cross
     stop = threading.Event()
     with StudyServer(design, tmp_path / "b.sqlite") as srv:
         def tracker():
             url = f"{srv.url.replace('http://', 'ws://')}/ws/gaze?token={srv.experimenter_token}"
+            t0 = time.monotonic()
             with connect(url, open_timeout=5, close_timeout=1) as ws:
+                k = 0
                 while not stop.is_set():
-                    ws.send(json.dumps({"t": time.time() * 1000, **target}))
-                    time.sleep(0.01)
+                    ws.send(json.dumps([{"t": TRACKER_CLOCK_MS + 10.0 * (k + i), **target} for i in range(4)]))
+                    k += 4
+                    time.sleep(max(0.0, t0 + k * 0.01 - time.monotonic()))
 
         import json
         th = threading.Thread(target=tracker, daemon=True)
@@ -225,8 +230,16 @@ def test_browser_with_the_eye_tracker_bridge(browser_page, tmp_path):
             stop.set()
             th.join(5)
         rows = srv.store.export_rows()
+        pid = srv.store.participant_by_code(design, "P01")["id"]
+        gaps = []
+        for seq in range(4):
+            ts = [g.t for g in srv.store.gaze_samples(pid, seq)]
+            gaps += [b - a for a, b in zip(ts[:-1], ts[1:], strict=True)]
     assert [r["valid"] for r in rows] == ["true", "true", "false", "true"]
     assert all(int(r["n_gaze_samples"]) > 10 for r in rows)
+    # the tracker's spacing survives (the offset estimate moves only when a faster message arrives)
+    on_grid = [g for g in gaps if abs(g - 10.0 * round(g / 10.0)) < 0.5 and g > 5.0]
+    assert len(on_grid) >= 0.9 * len(gaps), sorted(gaps)[:20]
 
 
 def test_experimenter_page(browser_page, tmp_path):

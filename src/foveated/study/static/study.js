@@ -101,17 +101,39 @@
     }
   }
 
+  // Tracker clock -> page clock. A bridge sample's time t (the tracker's clock, ms) is mapped to
+  // t + offset, where offset is the smallest (arrival - t) seen over the last windowMs: the lower
+  // envelope of the transport delay (the minimum filter of clock synchronisation, as in NTP). Samples keep
+  // the tracker's own spacing, a late message does not shift its samples, a mapped time is never later
+  // than the sample's arrival, and the window follows a slow drift between the two clocks. A tracker
+  // clock that runs backwards (a restart) starts the estimate afresh.
+  class TrackerClock {
+    constructor(windowMs) { this.windowMs = windowMs; this.reset(); }
+    reset() { this.q = []; this.head = 0; this.lastT = -Infinity; }
+    toPage(t, arrival) {
+      if (t < this.lastT) this.reset();
+      this.lastT = t;
+      const d = arrival - t;
+      while (this.q.length > this.head && this.q[this.q.length - 1].d >= d) this.q.pop();   // increasing d
+      this.q.push({ a: arrival, d });
+      while (this.q[this.head].a < arrival - this.windowMs) this.head++;
+      if (this.head > 1024) { this.q = this.q.slice(this.head); this.head = 0; }
+      return t + this.q[this.head].d;
+    }
+  }
+
   // Eye tracker through the server's bridge: samples in normalised screen coordinates (0..1),
-  // the page assumed full-screen. DEVIATION: re-stamped with performance.now() on arrival, so the
-  // transport latency (loopback: well under a millisecond) is added to the tracker's.
+  // the page assumed full-screen, stamped with the tracker's time mapped to the page clock.
   class BridgeGaze {
     start(onSample) {
       const proto = location.protocol === "https:" ? "wss" : "ws";
+      this.clock = new TrackerClock(10000);
       const open = () => {
         this.ws = new WebSocket(`${proto}://${location.host}/ws/p/${encodeURIComponent(token)}/gaze`);
         this.ws.onmessage = (ev) => {
+          const arrival = performance.now();
           let s; try { s = JSON.parse(ev.data); } catch (e) { return; }
-          const t = performance.now();
+          const t = Number.isFinite(s.t) ? this.clock.toPage(s.t, arrival) : arrival;
           if (!s.valid || s.x == null || s.y == null) { onSample({ t, x: NaN, y: NaN, valid: false }); return; }
           const p = clientToImage(s.x * window.innerWidth, s.y * window.innerHeight);
           onSample({ t, x: p.x, y: p.y, valid: true });
