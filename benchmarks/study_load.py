@@ -53,6 +53,16 @@ def pct(xs, q):
     return xs[lo] + (xs[hi] - xs[lo]) * (k - lo)
 
 
+def server_stack() -> str:
+    """uvicorn's version and the HTTP parser and event loop its 'auto' settings pick here."""
+    import importlib.metadata as md
+    import importlib.util
+
+    http = "httptools" if importlib.util.find_spec("httptools") else "h11"
+    loop = "uvloop" if importlib.util.find_spec("uvloop") else "asyncio"
+    return f"uvicorn {md.version('uvicorn')}, {http} {md.version(http)}, {loop}"
+
+
 def run(coro):
     """asyncio.run, on uvloop when it is installed (as the server is): cheaper clients, less noise."""
     try:
@@ -315,6 +325,7 @@ def main() -> None:
     seq_costs = sequential_costs()
     meta = machine_metadata()
     meta["load_avg_before"] = list(load_before)
+    meta["server_stack"] = server_stack()
     ok = all(r["db"]["lost"] == 0 and r["db"]["duplicated_rows"] == 0 and r["db"]["mismatched"] == 0
              and r["db"]["responses_stored"] == N_PARTICIPANTS * 81 for r in results.values())
     p99 = results["paced"]["latency_ms"]["all"]["p99"]
@@ -329,11 +340,13 @@ def main() -> None:
                                                      "scenarios": results}, indent=1))
     lines = ["# Study runner load test (benchmarks/study_load.py)", "",
              f"commit {meta['commit']}{' (dirty)' if meta['dirty'] else ''}, {meta['cpu']}, {meta['cores']} cores, "
-             f"load average before {load_before[0]:.2f} / after {meta['load_avg_1_5_15'][0]:.2f} (other helpers "
-             f"share this machine), {meta['date_utc']}", "",
+             f"load average before {load_before[0]:.2f} / after {meta['load_avg_1_5_15'][0]:.2f} "
+             f"({'other jobs shared the machine' if load_before[0] > 1.0 else 'a quiet machine'}), "
+             f"{meta['date_utc']}", "",
              f"{N_PARTICIPANTS} simultaneous participants x 81 trials (one block of examples/study), "
              f"{GAZE_PER_TRIAL} gaze samples per answer, every 10th answer resent, one 120 Hz tracker on the "
-             "bridge with one page listening; server = `foveated study serve` in its own process, SQLite WAL "
+             "bridge with one page listening; server = `foveated study serve` in its own process "
+             f"({meta['server_stack']}), SQLite WAL "
              "with synchronous full or normal.",
              "client = request time seen by the simulated participants (includes their own event-loop delays); "
              "server = arrival to last response byte, measured inside the server.", "",
