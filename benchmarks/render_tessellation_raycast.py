@@ -6,10 +6,11 @@ on a real GPU), the foveated/reference frame-time ratio beside the ideal work ra
 
 * tessellation at 1920x1080 and 3840x2160 (the paper's 4K monitor, its foveal window), qualities
   low/medium/high, fixation at the centre and off centre. Ideal = tessellated triangles of the
-  foveated frame over the reference's. Beside it a *fitted* ratio: frame time modelled as
-  ``a + b * triangles`` from the uniform-level frames (reference and the three peripheral
-  controls, at the centre fixation) of the same run and size, which shows how much of the gap is
-  the fixed per-frame cost (pixels, patches);
+  foveated frame over the reference's. Beside it a *level model* ratio: each visible tile
+  costs what it costs in a frame with every tile at its level (the uniform-level frames, reference
+  and the three peripheral controls at the centre fixation, of the same run and size), which
+  shows how much of the gap is llvmpipe's cost per triangle growing with the triangle's size
+  (the JSON also keeps the older ``a + b * triangles`` fit);
 * ray casting at 1920x1080, 3840x2160 and the DK2's per-eye 960x1080, peripheral steps
   10/20/40/80. Ideal = per-pixel ``N + 6`` layer lookups (linear steps + binary refinement).
   Beside it the *executed* work ratio: the linear steps each pixel actually took before its first
@@ -19,6 +20,13 @@ Paper targets (Swafford 2016, Table 4): tessellation medium 0.34, ray casting 20
 
 Run: ``.venv/bin/python benchmarks/render_tessellation_raycast.py [--frames N] [--warmup N] [--quick]``
 -> ``benchmarks/results/render_tessellation_raycast.{json,md}``.
+
+``--profile LABEL`` instead splits a tessellated 1920x1080 frame (reference and foveated medium)
+into where its time goes on llvmpipe (clear, the geometry stages alone with rasteriser discard,
+the same triangles on 1/16 of the pixels, a constant fragment shader, level-2 tiles, one draw per
+tile, readback) and fits the ray caster's cost per layer lookup; -> ``benchmarks/results/
+render_tessellation_raycast_profile.{json,md}``, one entry per LABEL (e.g. ``before``/``after``;
+run with ``PYTHONPATH`` pointing at an older ``src`` to profile that code).
 """
 
 from __future__ import annotations
@@ -26,6 +34,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
 import time
 from pathlib import Path
 
@@ -52,6 +61,22 @@ def _fixations(size):
     return {"centre": ((w - 1) / 2, (h - 1) / 2), "off-centre": (0.3 * w, 0.62 * h)}
 
 
+def _work_ms(stats) -> float:
+    """A frame's cost: the median process CPU time on llvmpipe (steadier on a shared machine), else the median."""
+    return stats.cpu_median if stats.cpu_median is not None else stats.median
+
+
+def _level_model(levels, level_cost_ms) -> float:
+    """Foveated/reference ratio predicted from uniform-level frames: each visible tile costs its level's
+    uniform frame time / visible tiles (log-log interpolation between the measured levels 8, 16, 32, 64)."""
+    known = sorted((int(k), v) for k, v in level_cost_ms.items())
+    lx = np.log([k for k, _ in known])
+    ly = np.log([v for _, v in known])
+    inner = levels.inner[~levels.culled].astype(float)
+    per_tile = np.exp(np.interp(np.log(inner), lx, ly))
+    return float(per_tile.mean() / dict(known)[max(dict(known))])
+
+
 def bench_tessellation(frames, warmup, sizes, tiles, log):
     rows = []
     terrain = fractal_terrain(513, seed=0)
@@ -72,9 +97,13 @@ def bench_tessellation(frames, warmup, sizes, tiles, log):
                     x = np.array([tris[k] for k in draws], float)
                     y = np.array([st[k].median for k in draws])
                     b, a = np.polyfit(x, y, 1)
+                    per_level = {m.QUALITIES[k]: _work_ms(st[k]) for k in draws}   # level -> frame CPU ms
                     fit = {"fixed_ms": float(a), "ms_per_mtri": float(b * 1e6),
-                           "uniform_frames_ms": {k: st[k].median for k in draws}, "triangles": tris}
-                    log(f"  tess {label} fit: {a:.1f} ms + {b * 1e6:.1f} ms/Mtri")
+                           "uniform_frames_ms": {k: st[k].median for k in draws},
+                           "uniform_frames_cpu_ms": {k: st[k].cpu_median for k in draws}, "triangles": tris,
+                           "level_cost_ms": {str(k): v for k, v in sorted(per_level.items())}}
+                    log(f"  tess {label} fit: {a:.1f} ms + {b * 1e6:.1f} ms/Mtri; uniform-level frames "
+                        + ", ".join(f"{k}: {v:.0f} ms" for k, v in sorted(per_level.items())))
                 for q in ("low", "medium", "high"):
                     t = time_method(m, lay, q, frames=frames, warmup=warmup)
                     tri_f = triangle_count(m.levels(lay, "foveated", q))
@@ -83,13 +112,16 @@ def bench_tessellation(frames, warmup, sizes, tiles, log):
                            "reference_ms": t["reference"]["median"], "foveated_ms": t["foveated"]["median"],
                            "reference_spread_ms": [t["reference"]["min"], t["reference"]["max"]],
                            "foveated_spread_ms": [t["foveated"]["min"], t["foveated"]["max"]],
-                           "ratio": t["ratio"], "ideal": t["ideal_work_ratio"],
+                           "ratio": t["ratio"], "cpu_ratio": t.get("cpu_ratio"), "ideal": t["ideal_work_ratio"],
+                           "reference_cpu_ms": t["reference"].get("cpu_median"),
+                           "foveated_cpu_ms": t["foveated"].get("cpu_median"),
                            "triangles": {"foveated": tri_f, "reference": tri_r},
                            "shares": lay.shares(), "paper": PAPER["tessellation"].get(q)}
                     if fit is not None:
                         row["fitted"] = (fit["fixed_ms"] + fit["ms_per_mtri"] * tri_f / 1e6) / (
                             fit["fixed_ms"] + fit["ms_per_mtri"] * tri_r / 1e6)
                         row["fit"] = fit
+                        row["level_model"] = _level_model(m.levels(lay, "foveated", q), fit["level_cost_ms"])
                     rows.append(row)
                     log(f"  tess {label} {fname} {q}: ref {row['reference_ms']:.0f} ms, fov {row['foveated_ms']:.0f} "
                         f"ms, ratio {row['ratio']:.3f}, ideal {row['ideal']:.3f}")
@@ -118,7 +150,9 @@ def bench_raycast(frames, warmup, sizes, steps, face_size, log):
                        "reference_ms": t["reference"]["median"], "foveated_ms": t["foveated"]["median"],
                        "reference_spread_ms": [t["reference"]["min"], t["reference"]["max"]],
                        "foveated_spread_ms": [t["foveated"]["min"], t["foveated"]["max"]],
-                       "ratio": t["ratio"], "ideal": t["ideal_work_ratio"], "executed": executed,
+                       "ratio": t["ratio"], "cpu_ratio": t.get("cpu_ratio"), "ideal": t["ideal_work_ratio"],
+                       "executed": executed, "reference_cpu_ms": t["reference"].get("cpu_median"),
+                       "foveated_cpu_ms": t["foveated"].get("cpu_median"),
                        "mean_steps_taken": {"reference": float(taken_ref.mean()), "foveated": float(taken_fov.mean())},
                        "shares": lay.shares(), "paper": PAPER["raycast"].get(str(n))}
                 rows.append(row)
@@ -128,6 +162,224 @@ def bench_raycast(frames, warmup, sizes, steps, face_size, log):
             m.release()
             probe.release()
     return rows
+
+
+# -- profile -------------------------------------------------------------------------------------
+_TRIVIAL_FRAG = "#version 430 core\nout vec4 frag_color;\nvoid main() { frag_color = vec4(1.0); }\n"
+_RASTERIZER_DISCARD = 0x8C89  # GL_RASTERIZER_DISCARD: vertex, control, evaluation stages only
+
+
+def _time_cases(cases, frames, warmup):
+    """Interleaved timing of ``{label: fn}``: medians of wall and process CPU time, min CPU, in ms."""
+    from foveated.render.context import get_context
+
+    ctx = get_context()
+    for _ in range(warmup):
+        for fn in cases.values():
+            fn()
+    ctx.finish()
+    wall = {k: [] for k in cases}
+    cpu = {k: [] for k in cases}
+    for _ in range(frames):
+        for k, fn in cases.items():
+            ctx.finish()
+            c0, t0 = time.process_time(), time.perf_counter()
+            fn()
+            ctx.finish()
+            wall[k].append((time.perf_counter() - t0) * 1e3)
+            cpu[k].append((time.process_time() - c0) * 1e3)
+    return {k: {"wall_ms": statistics.median(wall[k]), "cpu_ms": statistics.median(cpu[k]),
+                "cpu_min_ms": min(cpu[k])} for k in cases}
+
+
+def profile_tessellation(frames, warmup, tiles, log):
+    """Where a 1920x1080 tessellated frame's time goes (see the module docstring)."""
+    from foveated.render import tessellation as tess
+    from foveated.render.shaders import load
+
+    size, small = (1920, 1080), (480, 270)
+    disp = get_display("acer-cb280hk").resized(*size)
+    terrain = fractal_terrain(513, seed=0)
+    m = tess.TerrainTessellation(size, disp, terrain=terrain, tiles=tiles)
+    lay = FoveationLayout.from_display(disp, ((size[0] - 1) / 2, (size[1] - 1) / 2))
+    # The same camera and levels on 1/16 of the pixels: the layout scaled with the image.
+    m_small = tess.TerrainTessellation(small, disp.resized(*small), terrain=terrain, tiles=tiles, camera=m.camera)
+    lay_small = FoveationLayout(tuple(v / 4 for v in lay.fixation_px), lay.foveal_radius_px / 4, lay.border_px / 4,
+                                small)
+    trivial = m.ctx.program(vertex_shader=load("terrain.vert"), tess_control_shader=load("terrain.tesc"),
+                            tess_evaluation_shader=load("terrain.tese"), fragment_shader=_TRIVIAL_FRAG)
+    for name in trivial:
+        if name in m.program and hasattr(trivial[name], "value"):
+            trivial[name].value = m.program[name].value
+    trivial_vao = m.ctx.vertex_array(trivial, [(m._vbo, "3i", "in_tile")])
+    frames_of = {"reference": ("reference", "low"), "foveated medium": ("foveated", "medium")}
+
+    def full(mm, layout, v, q):
+        return lambda: mm.draw(layout, v, q)
+
+    def discard(v, q):
+        def fn():
+            m.ctx.enable_direct(_RASTERIZER_DISCARD)
+            try:
+                m.draw(lay, v, q)
+            finally:
+                m.ctx.disable_direct(_RASTERIZER_DISCARD)
+        return fn
+
+    def constant_fragment(v, q):
+        def fn():
+            prog, vao = m.program, m._vao
+            m.program, m._vao = trivial, trivial_vao
+            try:
+                m.draw(lay, v, q)
+            finally:
+                m.program, m._vao = prog, vao
+        return fn
+
+    def one_draw_per_tile(v, q):
+        def fn():
+            batches = tess.draw_batches
+            tess.draw_batches = lambda levels, order=None: batches(levels, budget=1, order=order)
+            try:
+                m.draw(lay, v, q)
+            finally:
+                tess.draw_batches = batches
+        return fn
+
+    def level_2(geometry_only=False):
+        def fn():
+            levels = m.levels
+            m.levels = lambda layout, variant, quality: tess.tile_levels(m.grid, m.camera, layout, reference=2,
+                                                                          periphery=2)
+            try:
+                (discard("reference", "low") if geometry_only else full(m, lay, "reference", "low"))()
+            finally:
+                m.levels = levels
+        return fn
+
+    cases = {}
+    info = {}
+    for label, (v, q) in frames_of.items():
+        lv, lv_small = m.levels(lay, v, q), m_small.levels(lay_small, v, q)
+        info[label] = {"triangles": tess.triangle_count(lv), "triangles_480x270": tess.triangle_count(lv_small),
+                       "visible_tiles": int((~lv.culled).sum()),
+                       "draws": len(tess.draw_batches(lv, order=m.draw_order))}
+        cases[f"{label}: full frame"] = full(m, lay, v, q)
+        cases[f"{label}: constant fragment shader"] = constant_fragment(v, q)
+        cases[f"{label}: rasterizer discard (geometry only)"] = discard(v, q)
+        cases[f"{label}: same triangles at 480x270"] = full(m_small, lay_small, v, q)
+        cases[f"{label}: one draw per tile"] = one_draw_per_tile(v, q)
+    cases["all visible tiles at level 2 (8 triangles each)"] = level_2()
+    cases["all visible tiles at level 2, rasterizer discard"] = level_2(geometry_only=True)
+    cases["clear (colour + depth)"] = lambda: (m.fbo.use(), m.fbo.clear(*m.background, 1.0, depth=1.0))
+    cases["readback (RGB float32)"] = m.read
+    log(f"  profile tessellation: {len(cases)} cases x {frames} frames")
+    try:
+        res = _time_cases(cases, frames, warmup)
+    finally:
+        for obj in (trivial_vao, trivial):
+            obj.release()
+        m_small.release()
+        m.release()
+    return {"size": "1920x1080", "tiles": list(tiles), "frames": info, "cases": res}
+
+
+def profile_raycast(frames, warmup, face_size, log):
+    """The ray caster's cost per layer lookup and its fixed per-pixel cost at 960x540 (uniform step counts)."""
+    size = (960, 540)
+    disp = get_display("acer-cb280hk").resized(*size)
+    room = generate_room(face_size)
+    m = RayCast(size, disp, content=room)
+    probe = RayCast(size, disp, content=room, output_hit=True)
+    lay = FoveationLayout.from_display(disp, ((size[0] - 1) / 2, (size[1] - 1) / 2))
+
+    def uniform_steps(mm, n):
+        def fn():   # the same step count in every pixel (mm.draw has set every other uniform)
+            mm.fbo.use()
+            mm._depth_a.use(0)
+            mm._depth_b.use(1)
+            mm._col_tex.use(2)
+            mm.program["u_steps_fovea"].value = float(n)
+            mm.program["u_steps_periphery"].value = float(n)
+            mm._vao.render(vertices=3)
+        return fn
+
+    m.draw(lay, "peripheral", 10)
+    probe.draw(lay, "peripheral", 10)
+    steps = (1, 5, 10, 20, 40, 80, 120)
+    taken = {}
+    for n in steps:
+        uniform_steps(probe, n)()
+        taken[n] = float(probe.read_hit()[..., 3].mean())
+    cases = {f"{n} steps": uniform_steps(m, n) for n in steps}
+    log(f"  profile raycast: {len(cases)} cases x {frames} frames")
+    try:
+        res = _time_cases(cases, frames, warmup)
+    finally:
+        m.release()
+        probe.release()
+    per_n = {n: res[f"{n} steps"]["cpu_min_ms"] for n in steps}
+    x = np.array([taken[n] + REFINE_STEPS for n in steps])
+    y = np.array([per_n[n] for n in steps])
+    slope, fixed = np.polyfit(x, y, 1)
+    return {"size": "960x540", "steps": {str(n): {"mean_steps_taken": taken[n], "cpu_min_ms": per_n[n]}
+                                          for n in steps},
+            "fit": {"fixed_ms": float(fixed), "ms_per_lookup": float(slope), "fixed_lookups": float(fixed / slope)}}
+
+
+def _profile_md(doc) -> str:
+    lines = ["# Where a tessellated frame's time goes on llvmpipe (benchmarks/render_tessellation_raycast.py "
+             "--profile)", ""]
+    for label, run in doc["runs"].items():
+        meta, t = run["meta"], run["tessellation"]
+        lines += [f"## {label}: checkout at commit {meta['commit']}, package from {meta['foveated_path']}", "",
+                  f"{meta['cpu']}, `nproc` {meta['nproc']}; renderer {meta['renderer']}; {meta['date_utc']}; load "
+                  f"average before {', '.join(f'{x:.1f}' for x in meta['load_before'])}, after "
+                  f"{', '.join(f'{x:.1f}' for x in meta['load_after'])}; {run['args']['frames']} interleaved frames "
+                  "per case; CPU time of the process (all llvmpipe threads; the steadier measure on a machine "
+                  "shared with other jobs) and wall time; medians, and the minimum CPU time.", ""]
+        lines += [f"Tessellation at {t['size']}, {t['tiles'][0]}x{t['tiles'][1]} tiles: " + "; ".join(
+            f"{k}: {v['triangles']} triangles ({v['triangles_480x270']} at 480x270), {v['visible_tiles']} visible "
+            f"tiles, {v['draws']} draws" for k, v in t["frames"].items()) + ".", "",
+            "| case | CPU ms (median) | CPU ms (min) | wall ms (median) |", "|---|---:|---:|---:|"]
+        for k, v in t["cases"].items():
+            lines.append(f"| {k} | {v['cpu_ms']:.1f} | {v['cpu_min_ms']:.1f} | {v['wall_ms']:.1f} |")
+        c = {k: v["cpu_ms"] for k, v in t["cases"].items()}
+        lines.append("")
+        for key in ("full frame", "same triangles at 480x270", "rasterizer discard (geometry only)"):
+            r, f = c[f"reference: {key}"], c[f"foveated medium: {key}"]
+            lines.append(f"* foveated/reference, {key} (median CPU): {f / r:.3f}")
+        r = run.get("raycast")
+        if r:
+            fit = r["fit"]
+            lines += ["", f"Ray casting at {r['size']}, the same step count in every pixel (min CPU ms; mean linear "
+                      "steps taken): " + ", ".join(f"{n}: {v['cpu_min_ms']:.1f} ms ({v['mean_steps_taken']:.1f})"
+                                                   for n, v in r["steps"].items())
+                      + f". Fit: {fit['fixed_ms']:.1f} ms + {fit['ms_per_lookup']:.2f} ms per executed lookup "
+                      f"(steps taken + {REFINE_STEPS}), i.e. a fixed cost of {fit['fixed_lookups']:.1f} lookups per "
+                      "pixel."]
+        lines.append("")
+    return "\n".join(lines) + "\n"
+
+
+def run_profile(args, log) -> None:
+    import foveated
+
+    meta = machine_metadata()
+    meta.update({"nproc": os.cpu_count(), "renderer": renderer_info()["renderer"], "load_before": os.getloadavg(),
+                 "foveated_path": str(Path(foveated.__file__).resolve().parent)})
+    run = {"meta": meta, "args": vars(args),
+           "tessellation": profile_tessellation(args.frames, args.warmup, tuple(args.tiles), log),
+           "raycast": profile_raycast(args.frames, args.warmup, args.face_size, log)}
+    meta["load_after"] = os.getloadavg()
+    out = Path(__file__).resolve().parent / "results"
+    path = out / "render_tessellation_raycast_profile.json"
+    doc = json.loads(path.read_text()) if path.is_file() else {"runs": {}}
+    doc["runs"][args.profile] = run
+    path.write_text(json.dumps(doc, indent=1) + "\n")
+    text = _profile_md(doc)
+    (out / "render_tessellation_raycast_profile.md").write_text(text)
+    print(text)
 
 
 def _md_run(run) -> list[str]:
@@ -145,15 +397,20 @@ def _md_run(run) -> list[str]:
              f"513x513, {a['tiles'][0]}x{a['tiles'][1]} tiles, reference level 64. Ray casting: generated room, "
              f"cube faces {a['face_size']}, 6 object layers + background, reference 120 steps + {REFINE_STEPS} "
              "binary.", "",
-             "| method | size | fixation | periphery | reference ms | foveated ms | measured ratio | ideal | "
-             "fitted / executed | within 15 % of ideal | paper (Table 4) |",
-             "|---|---|---|---|---:|---:|---:|---:|---:|---|---:|"]
+             "| method | size | fixation | periphery | reference ms | foveated ms | wall ratio | CPU ratio | ideal | "
+             "level model / executed | within 15 % of ideal (wall / CPU) | paper (Table 4) |",
+             "|---|---|---|---|---:|---:|---:|---:|---:|---:|---|---:|"]
+
+    def within(x, ideal):
+        return "" if x is None else "yes" if abs(x - ideal) <= 0.15 * ideal else "no"
+
     for r in rows:
-        extra = r.get("fitted", r.get("executed"))
-        within = abs(r["ratio"] - r["ideal"]) <= 0.15 * r["ideal"]
+        extra = r.get("level_model", r.get("executed"))
+        cpu = r.get("cpu_ratio")
         lines.append(f"| {r['method']} | {r['size']} | {r['fixation']} | {r['quality']} | {r['reference_ms']:.0f} | "
-                     f"{r['foveated_ms']:.0f} | {r['ratio']:.3f} | {r['ideal']:.3f} | "
-                     f"{'' if extra is None else f'{extra:.3f}'} | {'yes' if within else 'no'} | "
+                     f"{r['foveated_ms']:.0f} | {r['ratio']:.3f} | {'' if cpu is None else f'{cpu:.3f}'} | "
+                     f"{r['ideal']:.3f} | {'' if extra is None else f'{extra:.3f}'} | "
+                     f"{within(r['ratio'], r['ideal'])} / {within(cpu, r['ideal'])} | "
                      f"{'' if r['paper'] is None else r['paper']} |")
     return lines + [""]
 
@@ -163,11 +420,15 @@ def _md(runs) -> str:
     for run in runs:
         lines += _md_run(run)
     lines += ["ideal: tessellation = triangles foveated / reference; ray casting = sum over pixels of (N + 6) "
-              "foveated / reference. fitted (tessellation): the ratio that frame time = a + b * triangles predicts, "
-              "a and b fitted per size to the uniform-level frames (reference and peripheral low/medium/high at the "
-              "centre fixation) of the same run; what lies between it and the ideal is the fixed per-frame cost "
-              "(pixels, per-patch work), which the triangle count leaves out. executed (ray casting): linear steps "
-              "actually taken before the first hit (+ 6), foveated / reference, read back from the shader."]
+              "foveated / reference. wall ratio: medians of wall-clock frame times; CPU ratio: medians of the "
+              "process CPU time per frame (all llvmpipe threads), the steadier measure on a machine shared with "
+              "other jobs. level model (tessellation): the ratio predicted if every visible tile cost what it "
+              "costs in a frame with all tiles at its level (uniform frames at levels 8, 16, 32, 64 at the centre "
+              "fixation of the same run, CPU time, log-log interpolation between them); it differs from the "
+              "ideal because on llvmpipe a triangle of a coarse tile costs more than one of a fine tile (it covers "
+              "more pixels), so the frame time grows less than linearly with the triangles. executed (ray "
+              "casting): linear steps actually taken before the first hit (+ 6), foveated / reference, read "
+              "back from the shader."]
     return "\n".join(lines) + "\n"
 
 
@@ -197,11 +458,17 @@ def main() -> None:
     ap.add_argument("--face-size", type=int, default=512)
     ap.add_argument("--only", choices=("tessellation", "raycast"))
     ap.add_argument("--quick", action="store_true", help="quarter sizes, for trying the script")
+    ap.add_argument("--profile", metavar="LABEL", help="profile a tessellated 1080p frame (and the ray caster's "
+                    "fixed cost) instead, stored under LABEL")
     args = ap.parse_args()
     t0 = time.time()
 
     def log(msg):
         print(f"[{time.time() - t0:7.1f} s] {msg}", flush=True)
+
+    if args.profile:
+        run_profile(args, log)
+        return
 
     tess_sizes, ray_sizes = TESS_SIZES, RAY_SIZES
     if args.quick:
