@@ -18,7 +18,9 @@ qualities map onto them as low = 10, medium = 20, high = 40 (80 only by number).
 
 Cost model (:meth:`RayCast.ideal_work_ratio`): every pixel costs its linear steps plus the
 binary refinement steps (one layer lookup each); the ideal ratio is the foveated frame's total
-over the reference frame's. Early exit at the first hit shortens both frames alike.
+over the reference frame's. Early exit at the first hit is left out of the model; it shortens the
+reference a little more (in the generated room, at 960x540, the first hit comes after 83 % of
+120 steps on average but 93 % of 10), and the benchmark reports that *executed* ratio beside it.
 Inside the fovea the foveated image equals the reference bit for bit (same steps, same code).
 """
 
