@@ -178,8 +178,9 @@ def test_browser_with_the_eye_tracker_bridge(browser_page, tmp_path):
 
     page = browser_page
     # longer phases and loss allowance than the mouse test: on a loaded machine the tracker thread, the server and
-    # the page can each stall for a while, which must not read as a lost eye. The lost trial loses the eye for image 1 + ISI + image 2 = 1350 ms, far beyond max_loss_ms;
-    # a cold first trial in CI stalled past 300 ms once, hence 500.
+    # the page can each stall for a while, which must not read as a lost eye. The lost trial loses the eye for
+    # image 1 + ISI + image 2 = 1350 ms, far beyond max_loss_ms; a cold first trial in CI stalled past 300 ms
+    # once, hence 500.
     study = write_study(tmp_path / "study", fixations=((16, 18),), extra_study="reference_controls = 0",
                         image_ms=600, isi_ms=150, max_loss_ms=500)
     study.write_text(study.read_text().replace('source = "mouse"', 'source = "bridge"'))

@@ -108,14 +108,16 @@ def band_terms(diff, masks, b, b_count, par, *, inplace: bool = False):
             xn = torch.add(xn, t, alpha=w)
     band_xo = m.sum(dim=-3, keepdim=True) - m                # the other orientations of this band
     # Mantiuk 2011, Eq. 15-17 (HDR-VDP 2.2 form): k_self (m/bn)^q + k_xo (m_xo/bn)^q + k_xn m_xn^q
-    c = band_norm ** -q
+    # The 1/bn scale stays inside the power, as in the original: folded out as bn^-q it would
+    # let m^q overflow float32 for the large q of the SSAO/tessellation presets (q = 10^1.5).
+    inv_bn = 1.0 / band_norm
     if inplace:
-        M_q = m.pow(q).mul_(k_self * c)
-        M_q.add_(band_xo.clamp_min_(0).pow_(q), alpha=k_xo * c)
+        M_q = m.mul(inv_bn).pow_(q).mul_(k_self)
+        M_q.add_(band_xo.clamp_min_(0).mul_(inv_bn).pow_(q), alpha=k_xo)
         if xn is not None:
             M_q.add_(xn.pow_(q), alpha=k_xn)
     else:
-        M_q = (k_self * c) * m ** q + (k_xo * c) * band_xo.clamp_min(0) ** q
+        M_q = k_self * (m * inv_bn) ** q + k_xo * (band_xo.clamp_min(0) * inv_bn) ** q
         if xn is not None:
             M_q = M_q + k_xn * xn ** q
     return ex, M_q
