@@ -12,7 +12,7 @@ from functools import lru_cache
 
 import torch
 
-__all__ = ["cycdeg_grid", "fft_filter", "mtf", "mtf_half"]
+__all__ = ["cycdeg_grid", "fft_filter", "mtf", "mtf_half", "parity_rows"]
 
 
 def cycdeg_grid(height: int, width: int, ppd: float, *, dtype, device) -> torch.Tensor:
@@ -44,7 +44,8 @@ def fft_filter(x: torch.Tensor, half_filter: torch.Tensor, size: tuple[int, int]
     """Filter ``x`` ``(..., H, W)`` with a real, even Fourier-domain filter of the canvas ``size``.
 
     ``half_filter`` is the filter's non-negative-frequency half along the last axis (the rfft2
-    layout, ``(..., H2, W2 // 2 + 1)``). ``x`` is padded at the bottom and right with
+    layout, ``(..., H2, W2 // 2 + 1)``), or for ``H2 = 2 H`` its even and odd rows as a pair
+    (see :func:`parity_rows`, which lays them out for speed). ``x`` is padded at the bottom and right with
     ``pad_value`` (a number, or a tensor broadcast against ``x[..., :1, :1]``) to ``size``,
     filtered, and cropped back (HDR-VDP's ``fast_conv_fft``).
     """
@@ -55,17 +56,58 @@ def fft_filter(x: torch.Tensor, half_filter: torch.Tensor, size: tuple[int, int]
     # of the constant is pad * H2 * W2 at DC; z's is taken "pruned": the row transforms skip the
     # all-zero rows, and the inverse computes only the rows and columns that are kept.
     z = x - pad
-    Z = torch.fft.fft(torch.fft.rfft(z, n=W2, dim=-1), n=H2, dim=-2)
-    Z[..., 0, 0] += pad * (H2 * W2)
-    Y = torch.fft.ifft(Z * half_filter, dim=-2)[..., :H, :]
+    A = torch.fft.rfft(z, n=W2, dim=-1)
+    del z
+    if H2 != 2 * H:
+        Z = torch.fft.fft(A, n=H2, dim=-2)
+        Z[..., 0, 0] += pad * (H2 * W2)
+        Y = torch.fft.ifft(Z * half_filter, dim=-2)[..., :H, :]
+        return torch.fft.irfft(Y, n=W2, dim=-1)[..., :W]
+    # The column transform of length 2H of a signal that is zero in its second half, split by
+    # frequency parity: bin 2j is the length-H transform of z, bin 2j+1 that of z e^(-i pi n / H).
+    # The filter is applied to each half, and the first H outputs of the length-2H inverse are
+    # the mean of the two length-H inverses (the odd one twiddled back). Half the work of the
+    # zero-padded column transform, the same numbers to rounding.
+    if isinstance(half_filter, tuple):
+        f_even, f_odd = half_filter
+    else:
+        f_even, f_odd = half_filter[..., 0::2, :], half_filter[..., 1::2, :]
+    tw = _half_twiddle(H, A.dtype, A.device)                   # e^(-i pi n / H), (H, 1)
+    E = torch.fft.fft(A, dim=-2)
+    O = torch.fft.fft(A * tw, dim=-2)
+    del A
+    E[..., 0, 0] += pad * (H2 * W2)
+    E = torch.fft.ifft(E.mul_(f_even), dim=-2)
+    Y = torch.fft.ifft(O.mul_(f_odd), dim=-2)
+    del O
+    Y.mul_(_half_twiddle(H, Y.dtype, Y.device, inverse=True)).add_(E, alpha=0.5)
+    del E
     return torch.fft.irfft(Y, n=W2, dim=-1)[..., :W]
+
+
+@lru_cache(maxsize=16)
+def _half_twiddle(n: int, dtype: torch.dtype, device, inverse: bool = False) -> torch.Tensor:
+    """``e^(-i pi k / n)`` as a column ``(n, 1)`` of complex ``dtype``; ``inverse``: ``0.5 e^(+i pi k / n)``."""
+    k = torch.arange(n, dtype=torch.float64, device=device)
+    if inverse:
+        return torch.polar(torch.full_like(k, 0.5), math.pi * k / n).to(dtype)[:, None]
+    return torch.polar(torch.ones_like(k), -math.pi * k / n).to(dtype)[:, None]
+
+
+def parity_rows(half_filter: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Even and odd rows of a half filter, each laid out column by column like the column FFT's output."""
+    return tuple(half_filter[..., k::2, :].mT.contiguous().mT for k in (0, 1))
 
 
 @lru_cache(maxsize=8)
 def mtf_half(H2: int, W2: int, ppd: float, a: tuple, b: tuple, dtype, device) -> torch.Tensor:
-    """The eye MTF on the rfft2 half-plane of an ``H2 x W2`` canvas (cached per size and ppd)."""
+    """The eye MTF on the rfft2 half-plane of an ``H2 x W2`` canvas (cached per size and ppd).
+
+    For even ``H2`` its even and odd rows (:func:`parity_rows`), the form :func:`fft_filter` uses.
+    """
     rho = cycdeg_grid(H2, W2, ppd, dtype=dtype, device=device)[:, : W2 // 2 + 1]
-    return mtf(rho, a, b)
+    m = mtf(rho, a, b)
+    return parity_rows(m) if H2 % 2 == 0 else m
 
 
 def pixels_per_degree_distance(ppd: float) -> float:

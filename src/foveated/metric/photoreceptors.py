@@ -60,12 +60,19 @@ def jnd_tables_cached(csf_sa: tuple, csf_sr_par: tuple, rod_sensitivity: float, 
                        "sensitivity_correction": sensitivity_correction})
 
 
-def apply_lut(x: torch.Tensor, lut: torch.Tensor, origin: float, step: float) -> torch.Tensor:
-    """Piecewise-linear lookup of ``log10(x)`` in an equally spaced table (x clamped to its range)."""
+def apply_lut(x: torch.Tensor, lut: torch.Tensor, origin: float, step: float, *,
+              slope: torch.Tensor | None = None, inplace: bool = False) -> torch.Tensor:
+    """Piecewise-linear lookup of ``log10(x)`` in an equally spaced table (x clamped to its range).
+
+    ``slope`` (``lut[1:] - lut[:-1]``, computed when not given) saves one gather per element;
+    with ``inplace`` the temporaries are reused (no gradient). ``x`` itself is never modified.
+    """
     n = lut.shape[0]
+    if slope is None:
+        slope = lut[1:] - lut[:-1]
     lx = torch.log10(x.clamp(10.0 ** origin, 10.0 ** (origin + step * (n - 1))))
-    idx = (lx - origin) / step
-    i0 = idx.detach().floor().clamp(0, n - 2).long()
-    frac = idx - i0.to(idx.dtype)
-    lo = lut[i0]
-    return lo + frac * (lut[i0 + 1] - lo)
+    idx = lx.sub_(origin).div_(step) if inplace else (lx - origin) / step
+    i0 = idx.detach().floor().clamp_(0, n - 2).long()
+    if inplace:
+        return idx.sub_(i0).mul_(slope.take(i0)).add_(lut.take(i0))
+    return lut.take(i0) + (idx - i0.to(idx.dtype)) * slope.take(i0)

@@ -140,10 +140,13 @@ class _Pathway:
         origin, step = float(log_l[0]), float(log_l[1] - log_l[0])
         cone = torch.as_tensor(jnd_cone, dtype=self.dtype, device=self.device)
         rod = torch.as_tensor(jnd_rod, dtype=self.dtype, device=self.device)
-        P_C = (photoreceptors.apply_lut(lmsr[:, 0], cone, origin, step)
-               + photoreceptors.apply_lut(lmsr[:, 1], cone, origin, step))
-        P_R = photoreceptors.apply_lut(lmsr[:, 2], rod, origin, step)
+        P_LM = photoreceptors.apply_lut(lmsr[:, :2], cone, origin, step, inplace=inplace)   # L and M cones
+        P_C = P_LM[:, 0] + P_LM[:, 1]
+        del P_LM
+        P_R = photoreceptors.apply_lut(lmsr[:, 2], rod, origin, step, inplace=inplace)
+        del lmsr
         P = (P_C - P_C.mean(dim=(-2, -1), keepdim=True)) + (P_R - P_R.mean(dim=(-2, -1), keepdim=True))
+        del P_C, P_R
         self.pyr = SteerablePyramid(self.dtype, self.device)
         height = max_pyramid_height(H, W)
         bands = self.pyr.decompose(P[:, None], height)                         # each (2, C_b, h, w)

@@ -39,6 +39,32 @@ def _reflect(x: torch.Tensor, ph: int, pw: int) -> torch.Tensor:
     return F.pad(x, (pw, pw, ph, ph), mode="reflect")
 
 
+@lru_cache(maxsize=256)
+def fft_size(n: int) -> int:
+    """The smallest ``m >= n`` whose only prime factors are 2, 3 and 5 (a fast FFT length)."""
+    m = n
+    while True:
+        k = m
+        for p in (2, 3, 5):
+            while k % p == 0:
+                k //= p
+        if k == 1:
+            return m
+        m += 1
+
+
+def _reflect_fft(x: torch.Tensor, c: int) -> torch.Tensor:
+    """``x`` mirrored by ``c`` samples on every side, then zero-padded (bottom, right) to a fast FFT size.
+
+    The zeros lie beyond the mirror margin: the circular filtering of the kept samples sees only
+    the margin (at most ``c`` samples away), so they change nothing but the transform's speed.
+    """
+    xp = _reflect(x, c, c)
+    Hp, Wp = xp.shape[-2:]
+    eh, ew = fft_size(Hp) - Hp, fft_size(Wp) - Wp
+    return F.pad(xp, (0, ew, 0, eh)) if eh or ew else xp
+
+
 @lru_cache(maxsize=48)
 def _kernel_spectrum(name: str, Hp: int, Wp: int, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
     """rfft2 of the named sp3 filter(s), arranged so that ``irfft2(X * S)`` correlates with them.
@@ -53,7 +79,12 @@ def _kernel_spectrum(name: str, Hp: int, Wp: int, dtype: torch.dtype, device: to
     g = k.new_zeros((*k.shape[:-2], Hp, Wp))
     # correlation = convolution with the taps rotated by 180 degrees, centred on sample 0
     g[..., rows[:, None], cols[None, :]] = torch.flip(k, (-2, -1))
-    return torch.fft.rfft2(g)
+    S = torch.fft.rfft2(g)
+    if torch.equal(torch.flip(k, (-2, -1)), k):
+        # a point-symmetric filter centred on sample 0 has a real spectrum: a real factor halves
+        # the cost of the products with it
+        return S.real.contiguous()
+    return S
 
 
 def _crop(x: torch.Tensor, c: int, H: int, W: int) -> torch.Tensor:
@@ -134,7 +165,7 @@ class SteerablePyramid:
         # symmetric about the edges (symmetric taps on a mirrored image), so with a 12-pixel
         # mirror margin its band and low-pass filtering need no second padding.
         c = 12
-        xp = _reflect(img, c, c)
+        xp = _reflect_fft(img, c)
         Hp, Wp = xp.shape[-2:]
         X = torch.fft.rfft2(xp)
         out = [_crop(self._irfft(X * self._spectrum("hi0", Hp, Wp), Hp, Wp), c, H, W)]
@@ -147,7 +178,7 @@ class SteerablePyramid:
         for _ in range(1, height):
             h, w = lo.shape[-2:]
             c = 8
-            xp = _reflect(lo, c, c)
+            xp = _reflect_fft(lo, c)
             Hp, Wp = xp.shape[-2:]
             X = torch.fft.rfft2(xp)
             out.append(_crop(self._irfft(X * self._spectrum("bands", Hp, Wp), Hp, Wp), c, h, w))
@@ -173,16 +204,16 @@ class SteerablePyramid:
             b = bands[lev]
             h, w = b.shape[-2:]
             c = 12 if lev == 1 else 8
-            u = _reflect(self._upsample(res, (h, w), 2), c, c)
+            u = _reflect_fft(self._upsample(res, (h, w), 2), c)
             Hp, Wp = u.shape[-2:]
             spec = (torch.fft.rfft2(u) * self._spectrum("lo_c", Hp, Wp)
-                    + (torch.fft.rfft2(_reflect(b, c, c)) * self._spectrum("bands_c", Hp, Wp)).sum(
+                    + (torch.fft.rfft2(_reflect_fft(b, c)) * self._spectrum("bands_c", Hp, Wp)).sum(
                         dim=-3, keepdim=True))
             res = _crop(self._irfft(spec, Hp, Wp), c, h, w)
         H, W = bands[0].shape[-2:]
         c = 12
-        xp = _reflect(res, c, c)
+        xp = _reflect_fft(res, c)
         Hp, Wp = xp.shape[-2:]
         spec = (torch.fft.rfft2(xp) * self._spectrum("lo0_c", Hp, Wp)
-                + torch.fft.rfft2(_reflect(bands[0], c, c)) * self._spectrum("hi0_c", Hp, Wp))
+                + torch.fft.rfft2(_reflect_fft(bands[0], c)) * self._spectrum("hi0_c", Hp, Wp))
         return _crop(self._irfft(spec, Hp, Wp), c, H, W)
