@@ -32,3 +32,32 @@ def test_warmup_then_interleaved(gl):
 def test_bad_counts(kw):
     with pytest.raises(FoveatedError):
         time_frames({"a": lambda: None}, **kw)
+
+
+@pytest.mark.gl
+def test_timer_query_path_runs_on_any_driver(gl):
+    """The GPU path (GL_TIME_ELAPSED around the frame) runs here too, so a GPU machine does not
+    meet it for the first time: it returns a finite, non-negative time in ms and no CPU time.
+    (On llvmpipe the number itself is wrong, the last tile only: that is why it is not used there.)"""
+    import math
+
+    import numpy as np
+
+    from foveated.render.context import get_context
+    from foveated.render.timing import _timer
+
+    ctx = get_context()
+    fbo = ctx.simple_framebuffer((64, 64))
+    drawn = []
+
+    def frame():
+        fbo.use()
+        fbo.clear(0.25, 0.5, 0.75, 1.0)
+        drawn.append(1)
+
+    ms, cpu = _timer(ctx, software=False)(frame)
+    assert drawn == [1] and cpu is None
+    assert math.isfinite(ms) and ms >= 0.0
+    px = np.frombuffer(fbo.read(components=4), np.uint8).reshape(64, 64, 4)
+    assert (px[..., :3] == [64, 128, 191]).all()
+    fbo.release()
