@@ -45,3 +45,48 @@ def test_bad_mesh(tmp_path):
     (tmp_path / "bad.ply").write_text("this is not a ply file")
     with pytest.raises(FoveatedError, match="cannot read mesh"):
         load_mesh(tmp_path / "bad.ply")
+
+
+def test_closed_part_is_the_whole_nave_and_merge_keeps_the_prefix(tmp_path):
+    import trimesh
+
+    nave = build_cathedral(bunnies=2)
+    assert nave.closed_triangles == nave.triangle_count
+    path = tmp_path / "box.obj"
+    trimesh.creation.box(extents=(1.0, 1.0, 1.0)).export(path)
+    user = load_mesh(path)
+    assert user.closed_triangles == 0  # a user's mesh is drawn two-sided
+    assert merge(nave, user).closed_triangles == nave.triangle_count
+    assert merge(user, nave).closed_triangles == 0  # only a leading run of closed meshes can be culled
+
+
+def test_indexed_vertices_rebuild_the_triangles():
+    from foveated.render.deferred import indexed
+
+    rows = build_cathedral(bunnies=3).interleaved()
+    vertices, indices = indexed(rows)
+    assert indices.dtype == np.uint32 and len(indices) == len(rows)
+    assert len(vertices) < len(rows) / 2  # grids share their corners
+    np.testing.assert_array_equal(vertices[indices], rows)
+
+
+@pytest.mark.gl
+def test_culling_back_faces_hides_nothing_that_shows(gl_module):
+    # The nave's solids are closed and wound counter-clockwise seen from outside, so culling
+    # back faces may change only pixels where a back face won a depth tie on an edge or showed
+    # through a crack between touching solids (measured: 31 of 2.07M pixels at 1920x1080).
+    from foveated.render.ssao import SSAOMethod
+    from foveated.vision.display import get_display
+    from foveated.vision.layout import FoveationLayout
+
+    size = (256, 144)
+    layout = FoveationLayout((128.0, 72.0), 40.0, 10.0, size)
+    m = SSAOMethod(size, get_display("acer-cb280hk").resized(*size))
+    try:
+        culled = m.render(layout, "reference", "low")
+        m.renderer.closed_indices = 0  # everything two-sided, as before culling
+        two_sided = m.render(layout, "reference", "low")
+    finally:
+        m.release()
+    changed = np.abs(culled - two_sided).max(axis=-1) > 1e-3
+    assert changed.mean() < 1e-3, changed.sum()

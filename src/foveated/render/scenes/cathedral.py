@@ -16,7 +16,12 @@ generated, seeded by ``seed``, so every run gives the same triangles.
 the nave: scaled to ``height_m`` and standing on the floor at ``position_m``.
 
 A :class:`Mesh` is non-indexed triangles: ``positions (N, 3)``, ``normals (N, 3)`` and a
-material id per vertex ``(N,)`` (:data:`MATERIALS`), float32, ``N`` a multiple of 3.
+material id per vertex ``(N,)`` (:data:`MATERIALS`), float32, ``N`` a multiple of 3. Its first
+``closed_triangles`` triangles bound closed solids and are wound counter-clockwise seen from
+outside, so their back faces never show and the renderer culls them: the whole generated nave
+(measured at 1920x1080: culling changes 31 of 2.07M pixels by more than 1e-3, single pixels where a
+back face showed through a crack between touching solids). A user's mesh may be open or wound
+either way: it is drawn two-sided.
 """
 
 from __future__ import annotations
@@ -55,6 +60,7 @@ class Mesh:
     normals: np.ndarray
     materials: np.ndarray
     parts: dict = field(default_factory=dict)  # name -> triangle count, for the sidecar
+    closed_triangles: int = 0  # the leading triangles whose back faces may be culled (module docstring)
 
     @property
     def triangle_count(self) -> int:
@@ -113,8 +119,15 @@ class _Builder:
         fn = np.cross(pos[:, 1] - pos[:, 0], pos[:, 2] - pos[:, 0])
         keep = np.linalg.norm(fn, axis=1) > 1e-12           # drop the degenerate triangles at poles
         pos, nrm, fn = pos[keep], nrm[keep], fn[keep]
+        if normal_f is not None:
+            # given normals say which side is the outside: wind those triangles counter-clockwise
+            # seen from it (swap two corners), so that back-face culling drops only hidden faces
+            flip = np.sum(nrm.sum(axis=1) * fn, axis=1) < 0
+            pos[flip] = pos[flip][:, [0, 2, 1]]
+            nrm[flip] = nrm[flip][:, [0, 2, 1]]
+            fn[flip] = -fn[flip]
         # normals agree with the winding, so that the two-sided G-buffer pass (which flips the
-        # normal of back faces) always gets the normal facing the viewer
+        # normal of back faces: a user's mesh is drawn two-sided) gets the normal facing the viewer
         nrm = nrm * np.sign(np.sum(nrm * fn[:, None], axis=2, keepdims=True) + 1e-30)
         weak = np.linalg.norm(nrm, axis=2) < 1e-9 * (1 + np.linalg.norm(fn, axis=1))[:, None]
         nrm[weak] = np.repeat(fn[:, None], 3, axis=1)[weak]  # a zero gradient (a pole): use the face normal
@@ -134,8 +147,9 @@ class _Builder:
         self.grid(f, segments, 1, material, part, nf)
 
     def mesh(self) -> Mesh:
-        return Mesh(np.concatenate(self.p).astype(np.float32), np.concatenate(self.n).astype(np.float32),
-                    np.concatenate(self.m).astype(np.float32), dict(self.parts))
+        p = np.concatenate(self.p).astype(np.float32)
+        return Mesh(p, np.concatenate(self.n).astype(np.float32), np.concatenate(self.m).astype(np.float32),
+                    dict(self.parts), closed_triangles=len(p) // 3)
 
 
 def _arch(b: _Builder, x: float, z0: float, z1: float, y_spring: float, thickness: float, depth: float):
@@ -284,10 +298,14 @@ def load_mesh(path: str | os.PathLike, *, height_m: float = 1.5, position_m=(0.0
 
 
 def merge(*meshes: Mesh) -> Mesh:
-    """One mesh of several (parts summed)."""
+    """One mesh of several (parts summed; the closed triangles are those of the leading closed meshes)."""
     parts: dict[str, int] = {}
+    closed, leading = 0, True
     for m in meshes:
         for k, v in m.parts.items():
             parts[k] = parts.get(k, 0) + v
+        if leading:
+            closed += m.closed_triangles
+            leading = m.closed_triangles == m.triangle_count
     return Mesh(np.concatenate([m.positions for m in meshes]), np.concatenate([m.normals for m in meshes]),
-                np.concatenate([m.materials for m in meshes]), parts)
+                np.concatenate([m.materials for m in meshes]), parts, closed_triangles=closed)
