@@ -110,11 +110,11 @@ class GBuffer:
         self.fbo = ctx.framebuffer([self.position, self.normal], self.depth)
         self.clear_fbo = ctx.framebuffer([self.position], self.depth)  # what a frame must clear
 
-    def clear(self, viewport=None):
-        """Clear the position (``w = 0``: no geometry) and the depth (1) inside ``viewport``."""
+    def clear(self, viewport=None, *, depth: float = 1.0):
+        """Clear the position (``w = 0``: no geometry) and the depth (to ``depth``) inside ``viewport``."""
         vp = viewport or (0, 0, *self.size)
         self.clear_fbo.use()
-        self.clear_fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0, viewport=vp)
+        self.clear_fbo.clear(0.0, 0.0, 0.0, 0.0, depth=depth, viewport=vp)
 
     def release(self):
         for o in (self.fbo, self.clear_fbo, self.position, self.normal, self.depth):
@@ -215,10 +215,13 @@ class DeferredRenderer:
             ao.use(3)
         self.lighting_vao[ao is not None].render(vertices=3)
 
-    def lighting_program(self, **defines):
-        """A lighting program with extra ``#define`` switches (e.g. ``FOVEA_BLEND``), uniforms set as the others."""
-        prog = self.ctx.program(vertex_shader=shaders.load("fullscreen.vert"), fragment_shader=shaders.load(
-            "lighting.frag", NUM_LIGHTS=len(self.lights), **defines))
+    def lighting_program(self, *, vertex_shader: str | None = None, **defines):
+        """A lighting program with extra ``#define`` switches (e.g. ``FOVEA_BLEND``), uniforms set as the others.
+
+        ``vertex_shader``: the source of another vertex stage (default: the full-viewport triangle).
+        """
+        prog = self.ctx.program(vertex_shader=vertex_shader or shaders.load("fullscreen.vert"),
+                                fragment_shader=shaders.load("lighting.frag", NUM_LIGHTS=len(self.lights), **defines))
         self._set_lighting_uniforms(prog)
         return prog
 

@@ -13,11 +13,13 @@ times each):
    taps at +-1/2 low-resolution texel (the tent convolved with a centred 2-texel box);
 4. **fovea**: only the foveal window (radius ``R``, border included) at full density, through
    an off-axis sub-frustum of the pixel rectangle bounding the window's circle; a depth mask
-   written first makes the G-buffer pass reject the rectangle's corners outside the circle,
-   so the pass's fragment work is proportional to the window's area. Its lighting pass draws
-   straight into the target inside that rectangle, blended over the upsampled periphery with
-   the layout's weight (``lighting.frag`` with ``FOVEA_BLEND``, ``foveation.glsl``; GL
-   blending with alpha = weight, weight-0 pixels discarded).
+   written first (depth 0 in the rectangle, 1 inside a 16-gon circumscribing the circle of
+   radius ``R + 1``: ``inset.vert`` + ``mask.frag``) makes the G-buffer pass reject the
+   rectangle's corners early, so the pass's fragment work is proportional to the window's
+   area. Its lighting pass draws the 16-gon circumscribing radius ``R`` straight into the
+   target, blended over the upsampled periphery with the layout's weight (``lighting.frag``
+   with ``FOVEA_BLEND``, ``foveation.glsl``; GL blending with alpha = weight: weight 1 writes
+   the inset's value, weight 0 keeps the periphery's).
 
 The reference frame is one full-resolution pass; the fully-peripheral control stimulus is
 passes 1-3. At ``s = 1`` the periphery is lit straight into the target (nothing to blur or
@@ -36,7 +38,7 @@ taps per target pixel in one full-resolution composite pass; on llvmpipe that pa
 full-resolution one) and one full-resolution tap: the same image away from the edges (measured:
 max difference 1.3e-6), and within three target pixels of the image's edges the clamp acts on the
 box image instead of on each tap.
-DEVIATION: the inset is blended by fixed-function blending inside its rectangle instead of a
+DEVIATION: the inset is blended by fixed-function blending inside its polygon instead of a
 full-screen composite that reads an inset texture: the same ``mix(periphery, fovea, w)`` up to
 float rounding where ``0 < w < 1``, exactly the inset's value where ``w = 1``.
 """
@@ -57,6 +59,7 @@ __all__ = ["ResolutionMethod", "inset_rect", "BLUR_SIGMA_LOWRES_PX"]
 
 BLUR_SIGMA_LOWRES_PX = 0.5  # the centred 2-texel box of blur.frag + composite.frag: variance 1/4 per axis
 MASK_MARGIN_PX = 1.0  # the inset keeps pixels with r < R + margin (the blend uses r < R)
+INSET_SIDES = 16  # the inset's polygon (inset.vert) circumscribes its circle: 1.3 % more area
 
 
 def inset_rect(layout: FoveationLayout) -> tuple[int, int, int, int] | None:
@@ -92,14 +95,15 @@ class ResolutionMethod(SceneMethod):
         self.upsample_progs = {blur: ctx.program(vertex_shader=fs, fragment_shader=shaders.load(
             "composite.frag", BLUR=blur)) for blur in (True, False)}
         self.upsample_vaos = {b: ctx.vertex_array(p, []) for b, p in self.upsample_progs.items()}
-        self.inset_lighting = r.lighting_program(FOVEA_BLEND=True)
+        inset = shaders.load("inset.vert", SIDES=INSET_SIDES)
+        self.inset_lighting = r.lighting_program(vertex_shader=inset, FOVEA_BLEND=True)
         self.inset_lighting_vao = ctx.vertex_array(self.inset_lighting, [])
-        self.mask_prog = ctx.program(vertex_shader=fs, fragment_shader=shaders.load("mask.frag"))
+        self.mask_prog = ctx.program(vertex_shader=inset, fragment_shader=shaders.load("mask.frag"))
         self.mask_vao = ctx.vertex_array(self.mask_prog, [])
         self.blur_prog["u_image"].value = 0
         for p in self.upsample_progs.values():
             p["u_periphery"].value = 0
-        for p in (*self.upsample_progs.values(), self.inset_lighting, self.mask_prog):
+        for p in (*self.upsample_progs.values(), self.inset_lighting):
             p["u_size"].value = tuple(float(v) for v in self.size_px)
         self.proj = r.camera.projection(self.size_px)
         self._out = None
@@ -144,22 +148,29 @@ class ResolutionMethod(SceneMethod):
         self.upsample_vaos[blur].render(vertices=3)
         return out
 
+    def _set_polygon(self, prog, layout: FoveationLayout, rect, radius_px: float) -> None:
+        """Uniforms of ``inset.vert``: the window's polygon about the fixation, drawn in ``rect``'s viewport."""
+        x0, y0, x1, y1 = rect
+        xf, yf = layout.fixation_px
+        prog["u_centre"].value = (xf + 0.5, self.size_px[1] - yf - 0.5)  # pixel centre -> GL window coordinates
+        prog["u_origin"].value = (float(x0), float(y0))
+        prog["u_extent"].value = (float(x1 - x0), float(y1 - y0))
+        prog["u_radius_px"].value = radius_px
+
     def _fovea_gbuffer(self, layout: FoveationLayout, rect):
         r = self.renderer
         ctx = r.ctx
         x0, y0, x1, y1 = rect
         vp = (0, 0, x1 - x0, y1 - y0)
         gb = r.gbuffer(self._inset_capacity(layout))
-        gb.clear(vp)
+        gb.clear(vp, depth=0.0)
         gb.fbo.use()
         gb.fbo.viewport = vp
-        # depth 0 outside the circle: the G-buffer pass then rejects those fragments
+        # depth 1 inside the window's polygon, 0 outside: the G-buffer pass rejects the corners early
         ctx.enable(ctx.DEPTH_TEST)
         ctx.depth_func = "1"
-        self.mask_prog["u_inset_origin"].value = (x0, y0)
-        self.mask_prog["u_fixation"].value = tuple(layout.fixation_px)
-        self.mask_prog["u_radius_px"].value = layout.foveal_radius_px + MASK_MARGIN_PX
-        self.mask_vao.render(vertices=3)
+        self._set_polygon(self.mask_prog, layout, rect, layout.foveal_radius_px + MASK_MARGIN_PX)
+        self.mask_vao.render(vertices=3 * INSET_SIDES)
         r.draw_gbuffer(gb, r.camera.projection(self.size_px, rect), viewport=vp, clear=False)
 
     def _fovea_lighting(self, layout: FoveationLayout, rect):
@@ -174,7 +185,7 @@ class ResolutionMethod(SceneMethod):
         p = self.inset_lighting
         p["u_gbuffer_origin"].value = (x0, y0)
         p["u_fixation"].value = tuple(layout.fixation_px)
-        p["u_radius_px"].value = layout.foveal_radius_px
+        self._set_polygon(p, layout, rect, layout.foveal_radius_px)  # also the weight's R (lighting.frag)
         p["u_border_px"].value = layout.border_px
         gb.position.use(0)
         gb.normal.use(1)
@@ -182,7 +193,7 @@ class ResolutionMethod(SceneMethod):
         ctx.enable(ctx.BLEND)
         ctx.blend_func = ctx.SRC_ALPHA, ctx.ONE_MINUS_SRC_ALPHA
         try:
-            self.inset_lighting_vao.render(vertices=3)
+            self.inset_lighting_vao.render(vertices=3 * INSET_SIDES)
         finally:
             ctx.disable(ctx.BLEND)
         return out

@@ -4,11 +4,13 @@
 // and the direct light by mix(1, ao, AO_DIRECT) (AO as a cheap contact-shadow term).
 // Output: linear RGB relative to the display's peak white.
 //
-// With FOVEA_BLEND (the foveal inset of foveated resolution) the pass draws straight into the
-// target image over the upsampled periphery: the G-buffer texel of target pixel g is
-// g - u_gbuffer_origin, the output alpha is the foveation layout's weight (GL blending
-// src_alpha / one_minus_src_alpha does the radial blend), and pixels with weight 0 are
-// discarded. Where the weight is 1 the blend writes the shaded value unchanged.
+// With FOVEA_BLEND (the foveal inset of foveated resolution) the pass draws the window's polygon
+// (inset.vert) straight into the target image over the upsampled periphery: the G-buffer texel
+// of target pixel g is g - u_gbuffer_origin, the output alpha is the foveation layout's weight
+// (GL blending src_alpha / one_minus_src_alpha does the radial blend). Where the weight is 1 the
+// blend writes the shaded value unchanged, where it is 0 (the polygon's slivers outside the
+// circle) it keeps the periphery unchanged. No discard: on llvmpipe a shader that may discard
+// cost 2-3 ms more over the 1080p window than the shading it saved.
 #include "material.glsl"
 #ifdef FOVEA_BLEND
 #include "foveation.glsl"
@@ -50,7 +52,6 @@ void main() {
 #ifdef FOVEA_BLEND
     vec2 p = vec2(gl_FragCoord.x - 0.5, u_size.y - gl_FragCoord.y - 0.5);
     alpha = foveation_weight(distance(p, u_fixation), u_radius_px, u_border_px);
-    if (alpha <= 0.0) discard;
     px -= u_gbuffer_origin;
 #endif
     vec4 P = texelFetch(u_position, px, 0);
