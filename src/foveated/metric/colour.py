@@ -44,19 +44,30 @@ def channels_of(encoding: str) -> int:
     return _CHANNELS[canonical_encoding(encoding)]
 
 
-def decode(img: torch.Tensor, encoding: str) -> torch.Tensor:
-    """Pixel values ``(..., C, H, W)`` to linear, absolute units of the display (cd/m^2)."""
+def decode(img: torch.Tensor, encoding: str, *, out: torch.Tensor | None = None) -> torch.Tensor:
+    """Pixel values ``(..., C, H, W)`` to linear, absolute units of the display (cd/m^2).
+
+    With ``out`` (a tensor of ``img``'s shape, no gradient) the result is written there with
+    the same expressions evaluated in place, and returned.
+    """
     e = canonical_encoding(encoding)
     if e == "luma-display":
+        if out is not None:
+            return torch.clamp(img, min=0, out=out).pow_(2.2).mul_(99.0).add_(1.0)
         return 99.0 * img.clamp_min(0) ** 2.2 + 1.0          # L = 99 V^2.2 + 1 (HDR-VDP display model)
     if e == "sRGB-display":
         a, thr = 0.055, 0.04045                                 # IEC 61966-2-1 inverse transfer
+        if out is not None:
+            hi = torch.clamp(img, min=thr, out=out).add_(a).div_(1 + a).pow_(2.4)
+            return torch.where(img <= thr, img / 12.92, hi, out=out).mul_(99.0).add_(1.0)
         lin = torch.where(img <= thr, img / 12.92, ((img.clamp_min(thr) + a) / (1 + a)) ** 2.4)
         return 99.0 * lin + 1.0
     if e == "XYZ":
         m = torch.as_tensor(_XYZ_TO_RGB709, dtype=img.dtype, device=img.device)
+        if out is not None:
+            return out.copy_(torch.einsum("rc,...chw->...rhw", m, img))
         return torch.einsum("rc,...chw->...rhw", m, img)
-    return img
+    return img if out is None else out.copy_(img)
 
 
 def emission_spectra(n_channels: int, rgb_display: str = "ccfl-lcd") -> np.ndarray:

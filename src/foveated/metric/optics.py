@@ -40,14 +40,14 @@ def mtf(rho: torch.Tensor, a, b) -> torch.Tensor:
     return out
 
 
-def fft_filter(x: torch.Tensor, half_filter: torch.Tensor, size: tuple[int, int], pad_value) -> torch.Tensor:
+def fft_filter(x: torch.Tensor, half_filter, size: tuple[int, int], pad_value) -> torch.Tensor:
     """Filter ``x`` ``(..., H, W)`` with a real, even Fourier-domain filter of the canvas ``size``.
 
     ``half_filter`` is the filter's non-negative-frequency half along the last axis (the rfft2
-    layout, ``(..., H2, W2 // 2 + 1)``), or for ``H2 = 2 H`` its even and odd rows as a pair
-    (see :func:`parity_rows`, which lays them out for speed). ``x`` is padded at the bottom and right with
-    ``pad_value`` (a number, or a tensor broadcast against ``x[..., :1, :1]``) to ``size``,
-    filtered, and cropped back (HDR-VDP's ``fast_conv_fft``).
+    layout, ``(..., H2, W2 // 2 + 1)``), or for ``H2 = 2 H`` its even and odd rows as a pair in
+    the transposed layout of :func:`parity_rows` (what :func:`mtf_half` returns). ``x`` is padded
+    at the bottom and right with ``pad_value`` (a number, or a tensor broadcast against
+    ``x[..., :1, :1]``) to ``size``, filtered, and cropped back (HDR-VDP's ``fast_conv_fft``).
     """
     H, W = x.shape[-2:]
     H2, W2 = size
@@ -58,45 +58,49 @@ def fft_filter(x: torch.Tensor, half_filter: torch.Tensor, size: tuple[int, int]
     z = x - pad
     A = torch.fft.rfft(z, n=W2, dim=-1)
     del z
+    # The column transforms run on the transposed spectrum (..., W2 // 2 + 1, H), each column
+    # contiguous: on the CPU two transpose copies cost much less than strided column FFTs.
+    A = A.transpose(-1, -2).contiguous()
     if H2 != 2 * H:
-        Z = torch.fft.fft(A, n=H2, dim=-2)
+        Z = torch.fft.fft(A, n=H2, dim=-1)
+        del A
         Z[..., 0, 0] += pad * (H2 * W2)
-        Y = torch.fft.ifft(Z * half_filter, dim=-2)[..., :H, :]
-        return torch.fft.irfft(Y, n=W2, dim=-1)[..., :W]
+        Y = torch.fft.ifft(Z.mul_(half_filter.mT), dim=-1)[..., :H]
+        del Z
+        return torch.fft.irfft(Y.mT.contiguous(), n=W2, dim=-1)[..., :W]
     # The column transform of length 2H of a signal that is zero in its second half, split by
     # frequency parity: bin 2j is the length-H transform of z, bin 2j+1 that of z e^(-i pi n / H).
     # The filter is applied to each half, and the first H outputs of the length-2H inverse are
     # the mean of the two length-H inverses (the odd one twiddled back). Half the work of the
     # zero-padded column transform, the same numbers to rounding.
-    if isinstance(half_filter, tuple):
-        f_even, f_odd = half_filter
-    else:
-        f_even, f_odd = half_filter[..., 0::2, :], half_filter[..., 1::2, :]
-    tw = _half_twiddle(H, A.dtype, A.device)                   # e^(-i pi n / H), (H, 1)
-    E = torch.fft.fft(A, dim=-2)
-    O = torch.fft.fft(A * tw, dim=-2)
+    f_even, f_odd = half_filter if isinstance(half_filter, tuple) else parity_rows(half_filter)
+    E = torch.fft.fft(A, dim=-1)
+    O = torch.fft.fft(A.mul_(_half_twiddle(H, A.dtype, A.device)), dim=-1)   # z e^(-i pi n / H)
     del A
     E[..., 0, 0] += pad * (H2 * W2)
-    E = torch.fft.ifft(E.mul_(f_even), dim=-2)
-    Y = torch.fft.ifft(O.mul_(f_odd), dim=-2)
+    E = torch.fft.ifft(E.mul_(f_even), dim=-1)
+    Y = torch.fft.ifft(O.mul_(f_odd), dim=-1)
     del O
     Y.mul_(_half_twiddle(H, Y.dtype, Y.device, inverse=True)).add_(E, alpha=0.5)
     del E
-    return torch.fft.irfft(Y, n=W2, dim=-1)[..., :W]
+    return torch.fft.irfft(Y.mT.contiguous(), n=W2, dim=-1)[..., :W]
 
 
 @lru_cache(maxsize=16)
 def _half_twiddle(n: int, dtype: torch.dtype, device, inverse: bool = False) -> torch.Tensor:
-    """``e^(-i pi k / n)`` as a column ``(n, 1)`` of complex ``dtype``; ``inverse``: ``0.5 e^(+i pi k / n)``."""
+    """``e^(-i pi k / n)``, ``(n,)`` of complex ``dtype``; ``inverse``: ``0.5 e^(+i pi k / n)``."""
     k = torch.arange(n, dtype=torch.float64, device=device)
     if inverse:
-        return torch.polar(torch.full_like(k, 0.5), math.pi * k / n).to(dtype)[:, None]
-    return torch.polar(torch.ones_like(k), -math.pi * k / n).to(dtype)[:, None]
+        return torch.polar(torch.full_like(k, 0.5), math.pi * k / n).to(dtype)
+    return torch.polar(torch.ones_like(k), -math.pi * k / n).to(dtype)
 
 
 def parity_rows(half_filter: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Even and odd rows of a half filter, each laid out column by column like the column FFT's output."""
-    return tuple(half_filter[..., k::2, :].mT.contiguous().mT for k in (0, 1))
+    """Even and odd rows of a half filter ``(..., H2, W2 // 2 + 1)``, each transposed, ``(..., W2 // 2 + 1, H2 / 2)``.
+
+    The layout of :func:`fft_filter`'s column transforms (contiguous when precomputed).
+    """
+    return tuple(half_filter[..., k::2, :].mT.contiguous() for k in (0, 1))
 
 
 @lru_cache(maxsize=8)

@@ -64,15 +64,24 @@ def apply_lut(x: torch.Tensor, lut: torch.Tensor, origin: float, step: float, *,
               slope: torch.Tensor | None = None, inplace: bool = False) -> torch.Tensor:
     """Piecewise-linear lookup of ``log10(x)`` in an equally spaced table (x clamped to its range).
 
-    ``slope`` (``lut[1:] - lut[:-1]``, computed when not given) saves one gather per element;
-    with ``inplace`` the temporaries are reused (no gradient). ``x`` itself is never modified.
+    ``slope`` (``lut[1:] - lut[:-1]``, computed when not given) saves one gather per element.
+    With ``inplace`` (no gradient) ``x`` itself is overwritten by the result and returned;
+    otherwise ``x`` is not modified. The gathers use 32-bit indices (``index_select``), several
+    times faster on the CPU than ``take`` with 64-bit ones.
     """
     n = lut.shape[0]
     if slope is None:
         slope = lut[1:] - lut[:-1]
-    lx = torch.log10(x.clamp(10.0 ** origin, 10.0 ** (origin + step * (n - 1))))
-    idx = lx.sub_(origin).div_(step) if inplace else (lx - origin) / step
-    i0 = idx.detach().floor().clamp_(0, n - 2).long()
+    lo, hi = 10.0 ** origin, 10.0 ** (origin + step * (n - 1))
     if inplace:
-        return idx.sub_(i0).mul_(slope.take(i0)).add_(lut.take(i0))
-    return lut.take(i0) + (idx - i0.to(idx.dtype)) * slope.take(i0)
+        idx = x.clamp_(lo, hi).log10_().sub_(origin).div_(step)
+    else:
+        idx = (torch.log10(x.clamp(lo, hi)) - origin) / step
+    # idx >= 0 up to rounding, so truncation is the floor wherever the clamp does not decide
+    i0 = idx.detach().to(torch.int32).clamp_(0, n - 2)
+    flat = i0.view(-1)
+    lo_val = lut.index_select(0, flat).view(i0.shape)
+    sl_val = slope.index_select(0, flat).view(i0.shape)
+    if inplace:
+        return idx.sub_(i0.to(idx.dtype)).mul_(sl_val).add_(lo_val)
+    return lo_val + (idx - i0.to(idx.dtype)) * sl_val

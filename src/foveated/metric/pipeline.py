@@ -62,7 +62,13 @@ def _to_tensor(x, name: str, dtype, device) -> torch.Tensor:
         t = x.to(device=device, dtype=dtype)
     else:
         try:
-            t = torch.as_tensor(np.asarray(x, dtype=np.float64), dtype=dtype, device=device)
+            a = np.asarray(x)
+            if a.dtype.kind not in "biuf":                     # e.g. nested lists of numbers as objects
+                a = np.asarray(x, dtype=np.float64)
+            if any(st < 0 for st in a.strides):                 # torch cannot wrap negative strides
+                a = np.ascontiguousarray(a)
+            # converted straight to the working dtype, without a float64 copy of the image
+            t = torch.as_tensor(a, dtype=dtype, device=device)
         except (TypeError, ValueError):
             raise FoveatedError(f"{name} image must be a numeric array") from None
     if t.ndim == 2:
@@ -77,14 +83,14 @@ def _to_tensor(x, name: str, dtype, device) -> torch.Tensor:
 def _check_values(t: torch.Tensor, name: str, encoding: str) -> None:
     # DEVIATION: the original replaces NaN by 1e-5 with a warning and accepts negative values;
     # here both are errors (a renderer bug should not be scored).
-    d = t.detach()
-    if not torch.isfinite(d).all():
+    lo, hi = (v.item() for v in torch.aminmax(t.detach()))     # one pass; NaN propagates to both
+    if not (math.isfinite(lo) and math.isfinite(hi)):
         raise FoveatedError(f"{name} image contains NaN or infinite values")
-    if (d < 0).any():
-        raise FoveatedError(f"{name} image contains negative values (min {d.min().item():g}); "
+    if lo < 0:
+        raise FoveatedError(f"{name} image contains negative values (min {lo:g}); "
                             f"'{encoding}' expects non-negative values")
-    if encoding in ("luma-display", "sRGB-display") and d.max() > 1:
-        raise FoveatedError(f"{name} image has values above 1 (max {d.max().item():g}); '{encoding}' expects "
+    if encoding in ("luma-display", "sRGB-display") and hi > 1:
+        raise FoveatedError(f"{name} image has values above 1 (max {hi:g}); '{encoding}' expects "
                             "display-encoded values in [0, 1] (divide 8-bit data by 255)")
 
 
@@ -114,7 +120,8 @@ class _Pathway:
     """Fixation-independent part: optics, photoreceptors, pyramid of test and reference at once."""
 
     def __init__(self, imgs: torch.Tensor, ppd: float, par, rgb_display: str, *, inplace: bool = False):
-        # imgs: (2, C, H, W) linear values, index 0 = reference, 1 = test
+        # imgs: (2, C, H, W) linear values, index 0 = reference, 1 = test; with ``inplace`` the
+        # optics overwrite it (the caller does not use it afterwards)
         self.dtype, self.device = imgs.dtype, imgs.device
         N, C, H, W = imgs.shape
         surround = par["surround_l"]
@@ -126,20 +133,32 @@ class _Pathway:
         if par["do_mtf"]:
             otf = optics.mtf_half(2 * H, 2 * W, float(ppd), tuple(par["mtf_params_a"]), tuple(par["mtf_params_b"]),
                                   self.dtype, self.device)
-            # one channel at a time: the 2x canvas dominates the memory of large images
-            L_O = torch.stack([optics.fft_filter(imgs[:, c], otf, (2 * H, 2 * W), surround[c]).clamp(1e-5, 1e10)
-                               for c in range(C)], dim=1)
+
+            def mtf(x, c):
+                return optics.fft_filter(x, otf, (2 * H, 2 * W), surround[c])
+
+            # one image and channel at a time: the 2x canvas dominates the memory of large images
+            if inplace:
+                for n in range(N):
+                    for c in range(C):
+                        torch.clamp(mtf(imgs[n, c], c), 1e-5, 1e10, out=imgs[n, c])
+                L_O = imgs
+            else:
+                L_O = torch.stack([torch.stack([mtf(imgs[n, c], c).clamp(1e-5, 1e10) for c in range(C)])
+                                   for n in range(N)])
         else:
             L_O = imgs
         M = torch.as_tensor(colour.photoreceptor_matrix(C, rgb_display), dtype=self.dtype, device=self.device)
-        lmsr = torch.einsum("nchw,ck->nkhw", L_O, M[:, [0, 1, 3]])             # L, M, rod (S is unused)
-        del L_O
+        # L, M and rod responses (S is unused): a (3, C) x (C, H W) product per image
+        lmsr = torch.matmul(M[:, [0, 1, 3]].T, L_O.reshape(N, C, H * W)).reshape(N, 3, H, W)
+        del L_O, imgs
         self.L_adapt = lmsr[:, 0] + lmsr[:, 1]                                 # (2, H, W)
         log_l, jnd_cone, jnd_rod = photoreceptors.jnd_tables_cached(
             tuple(par["csf_sa"]), tuple(par["csf_sr_par"]), par["rod_sensitivity"], par["sensitivity_correction"])
         origin, step = float(log_l[0]), float(log_l[1] - log_l[0])
         cone = torch.as_tensor(jnd_cone, dtype=self.dtype, device=self.device)
         rod = torch.as_tensor(jnd_rod, dtype=self.dtype, device=self.device)
+        # (in place, the responses overwrite lmsr: L_adapt above is its own tensor)
         P_LM = photoreceptors.apply_lut(lmsr[:, :2], cone, origin, step, inplace=inplace)   # L and M cones
         P_C = P_LM[:, 0] + P_LM[:, 1]
         del P_LM
@@ -173,13 +192,19 @@ def _compute(T, R, encoding, ppd_val, par, fixations, alpha, cmf, disp, ecc_mode
     """``(P_map, C_map, Q)``, each with a leading fixation dimension (1 for the plain metric)."""
     tdtype, device = T.dtype, T.device
     C, H, W = T.shape
-    T_lin = colour.decode(T, encoding)
-    R_lin = colour.decode(R, encoding)
+    if inplace:                                  # decoded straight into the (2, C, H, W) pair
+        imgs = torch.empty((2, C, H, W), dtype=tdtype, device=device)
+        colour.decode(R, encoding, out=imgs[0])
+        colour.decode(T, encoding, out=imgs[1])
+        rel = torch.sub(imgs[1], imgs[0]).abs_().div_(imgs[0])
+    else:
+        imgs = torch.stack([colour.decode(R, encoding), colour.decode(T, encoding)])
+        rel = (imgs[1].detach() - imgs[0].detach()).abs() / imgs[0].detach()
     # pixels that actually differ (> 0.1 %), for the quality correlate
-    diff_mask = ((T_lin.detach() - R_lin.detach()).abs() / R_lin.detach() > 0.001).any(dim=0).to(tdtype)
-
-    path = _Pathway(torch.stack([R_lin, T_lin]), ppd_val, par, par["rgb_display"], inplace=inplace)
-    del T_lin, R_lin
+    diff_mask = (rel > 0.001).any(dim=0).to(tdtype)
+    del rel
+    path = _Pathway(imgs, ppd_val, par, par["rgb_display"], inplace=inplace)
+    del imgs
     diffs, masks = path.diffs, path.masks
     b_count = len(diffs)
     log_La = torch.log10(path.L_adapt.mean(dim=0).clamp(1e-5, 1e5))
