@@ -145,3 +145,24 @@ def test_inset_blend_follows_the_layout_weight(gl, method):
     want = per + w * (ref - per)
     d = np.abs(fov - want)[border]
     assert d.mean() < 1e-4, d.mean()
+
+
+def test_inset_mask_keeps_the_circle_and_rejects_the_corners(gl, method):
+    # The mask pass (inset.vert + mask.frag) lets the G-buffer pass write only inside the
+    # 16-gon circumscribing radius R + 1: every pixel centre within R + 1 of the fixation gets
+    # geometry (the nave is closed), none beyond the polygon's corners.
+    from foveated.render.resolution import INSET_SIDES, MASK_MARGIN_PX, inset_rect
+
+    rect = inset_rect(LAYOUT)
+    method._fovea_gbuffer(LAYOUT, rect)
+    x0, y0, x1, y1 = rect
+    gb = method.renderer.gbuffer(method._inset_capacity(LAYOUT))
+    cw, ch = gb.size
+    w = np.frombuffer(gb.position.read(), np.float32).reshape(ch, cw, 4)[: y1 - y0, : x1 - x0, 3]
+    cols = np.arange(x0, x1)[None, :]
+    rows = SIZE[1] - 1 - np.arange(y0, y1)[:, None]  # GL rows -> rows from the top
+    r = np.hypot(cols - LAYOUT.fixation_px[0], rows - LAYOUT.fixation_px[1])
+    radius = LAYOUT.foveal_radius_px + MASK_MARGIN_PX
+    assert np.all(w[r < radius] == 1.0)
+    outside = r > radius / math.cos(math.pi / INSET_SIDES) + 0.5
+    assert outside.sum() > 500 and np.all(w[outside] == 0.0)
