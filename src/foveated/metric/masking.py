@@ -93,33 +93,46 @@ def band_terms(diff, masks, b, b_count, par, *, inplace: bool = False):
     m = masks[b - 1]
     size = m.shape[-2:]
     n_o = m.shape[-3]
-    terms = []
+    terms = []                                               # (band index, weight)
     if b > 1:                                                # the finer neighbour, weight 2 n_f
-        terms.append((_neighbour(masks, b - 2, n_o, size), 2.0 / band_norm))
+        terms.append((b - 2, 2.0 / band_norm))
     if b < b_count - 1:                                      # the coarser neighbour (not the base band), n_f / 2
-        terms.append((_neighbour(masks, b, n_o, size), 0.5 / band_norm))
-    xn = None
-    for t, w in terms:
-        if xn is None:
-            xn = t * w
-        elif inplace and xn.shape == torch.broadcast_shapes(xn.shape, t.shape):
-            xn.add_(t, alpha=w)
-        else:
-            xn = torch.add(xn, t, alpha=w)
-    band_xo = m.sum(dim=-3, keepdim=True) - m                # the other orientations of this band
+        terms.append((b, 0.5 / band_norm))
     # Mantiuk 2011, Eq. 15-17 (HDR-VDP 2.2 form): k_self (m/bn)^q + k_xo (m_xo/bn)^q + k_xn m_xn^q
     # The 1/bn scale stays inside the power, as in the original: folded out as bn^-q it would
     # let m^q overflow float32 for the large q of the SSAO/tessellation presets (q = 10^1.5).
     inv_bn = 1.0 / band_norm
     if inplace:
-        M_q = m.mul(inv_bn).pow_(q).mul_(k_self)
-        M_q.add_(band_xo.clamp_min_(0).mul_(inv_bn).pow_(q), alpha=k_xo)
-        if xn is not None:
-            M_q.add_(xn.pow_(q), alpha=k_xn)
-    else:
-        M_q = k_self * (m * inv_bn) ** q + k_xo * (band_xo.clamp_min(0) * inv_bn) ** q
-        if xn is not None:
-            M_q = M_q + k_xn * xn ** q
+        # one orientation at a time into M_q: the full-size temporaries of all four at once
+        # (m_xo, the resampled neighbours, their sum) dominate the memory of large images
+        m_sum = m.sum(dim=-3)
+        M_q = torch.empty_like(m)
+        for o in range(n_o):
+            Mo = M_q[o]
+            torch.mul(m[o], inv_bn, out=Mo).pow_(q).mul_(k_self)
+            Mo.add_(torch.sub(m_sum, m[o]).clamp_min_(0).mul_(inv_bn).pow_(q), alpha=k_xo)
+            xn = None
+            for k, w in terms:
+                src = masks[k]
+                ch = o if src.shape[-3] > 1 else 0           # as the broadcast of _neighbour
+                t_o = _neighbour([src[ch:ch + 1]], 0, 1, size)[0]
+                if xn is None:
+                    xn = t_o * w
+                else:
+                    xn.add_(t_o, alpha=w)
+                del t_o
+            if xn is not None:
+                Mo.add_(xn.pow_(q), alpha=k_xn)
+            del xn
+        return ex, M_q
+    xn = None
+    for k, w in terms:
+        t = _neighbour(masks, k, n_o, size)
+        xn = t * w if xn is None else torch.add(xn, t, alpha=w)
+    band_xo = m.sum(dim=-3, keepdim=True) - m                # the other orientations of this band
+    M_q = k_self * (m * inv_bn) ** q + k_xo * (band_xo.clamp_min(0) * inv_bn) ** q
+    if xn is not None:
+        M_q = M_q + k_xn * xn ** q
     return ex, M_q
 
 

@@ -15,20 +15,21 @@ import torch
 __all__ = ["cycdeg_grid", "fft_filter", "mtf", "mtf_half", "parity_rows"]
 
 
+def _freq_axis(n: int, ppd: float, device) -> torch.Tensor:
+    """Frequencies (cycles/degree, float64) of the ``n`` coefficients of a length-``n`` FFT."""
+    half = n // 2
+    step = (0.5 * ppd) / half
+    k = torch.arange(n, dtype=torch.float64, device=device)
+    # k < ceil(n/2): k * step; else negative frequencies (k - n) * step
+    return torch.where(k < n - half, k, k - n) * step
+
+
 def cycdeg_grid(height: int, width: int, ppd: float, *, dtype, device) -> torch.Tensor:
     """Radial spatial frequency (cycles/degree) of every coefficient of an ``height x width`` FFT.
 
     The frequency step is ``(ppd / 2) / floor(n / 2)``, the FFT's own ordering (DC first).
     """
-    def axis(n):
-        half = n // 2
-        nyq = 0.5 * ppd
-        step = nyq / half
-        k = torch.arange(n, dtype=torch.float64, device=device)
-        # k < ceil(n/2): k * step; else negative frequencies (k - n) * step
-        return torch.where(k < n - half, k, k - n) * step
-
-    fy, fx = axis(height), axis(width)
+    fy, fx = _freq_axis(height, ppd, device), _freq_axis(width, ppd, device)
     return torch.sqrt(fy[:, None] ** 2 + fx[None, :] ** 2).to(dtype)
 
 
@@ -109,8 +110,13 @@ def mtf_half(H2: int, W2: int, ppd: float, a: tuple, b: tuple, dtype, device) ->
 
     For even ``H2`` its even and odd rows (:func:`parity_rows`), the form :func:`fft_filter` uses.
     """
-    rho = cycdeg_grid(H2, W2, ppd, dtype=dtype, device=device)[:, : W2 // 2 + 1]
-    m = mtf(rho, a, b)
+    # in blocks of rows: the same numbers as mtf(cycdeg_grid(H2, W2)[:, :W2 // 2 + 1]) without the
+    # full-canvas float64 temporaries (over 1 GB for a 4K image)
+    fy = _freq_axis(H2, ppd, device)
+    fx = _freq_axis(W2, ppd, device)[: W2 // 2 + 1]
+    m = torch.empty((H2, fx.shape[0]), dtype=dtype, device=device)
+    for i in range(0, H2, 256):
+        m[i:i + 256] = mtf(torch.sqrt(fy[i:i + 256, None] ** 2 + fx[None, :] ** 2).to(dtype), a, b)
     return parity_rows(m) if H2 % 2 == 0 else m
 
 

@@ -119,11 +119,25 @@ def _resolve_ppd(ppd, display, H, W):
 class _Pathway:
     """Fixation-independent part: optics, photoreceptors, pyramid of test and reference at once."""
 
-    def __init__(self, imgs: torch.Tensor, ppd: float, par, rgb_display: str, *, inplace: bool = False):
-        # imgs: (2, C, H, W) linear values, index 0 = reference, 1 = test; with ``inplace`` the
-        # optics overwrite it (the caller does not use it afterwards)
-        self.dtype, self.device = imgs.dtype, imgs.device
-        N, C, H, W = imgs.shape
+    def __init__(self, T: torch.Tensor, R: torch.Tensor, encoding: str, ppd: float, par, rgb_display: str, *,
+                 inplace: bool = False):
+        # T, R: (C, H, W) test and reference in their colour encoding
+        self.dtype, self.device = T.dtype, T.device
+        C, H, W = T.shape
+        if inplace:                              # decoded straight into the (2, C, H, W) pair
+            imgs = torch.empty((2, C, H, W), dtype=T.dtype, device=T.device)
+            colour.decode(R, encoding, out=imgs[0])
+            colour.decode(T, encoding, out=imgs[1])
+            rel = torch.sub(imgs[1], imgs[0]).abs_().div_(imgs[0])
+        else:
+            imgs = torch.stack([colour.decode(R, encoding), colour.decode(T, encoding)])
+            rel = (imgs[1].detach() - imgs[0].detach()).abs() / imgs[0].detach()
+        # pixels that actually differ (> 0.1 %), for the quality correlate
+        self.diff_mask = (rel > 0.001).any(dim=0).to(T.dtype)
+        del rel
+        # imgs: (2, C, H, W) linear values, index 0 = reference, 1 = test (with ``inplace``
+        # the optics overwrite it)
+        N = 2
         surround = par["surround_l"]
         if surround == -1:       # geometric mean of each channel of the reference
             surround = torch.exp(torch.log(imgs[0].detach().clamp_min(1e-30)).mean(dim=(-2, -1)))
@@ -152,39 +166,52 @@ class _Pathway:
         # L, M and rod responses (S is unused): a (3, C) x (C, H W) product per image
         lmsr = torch.matmul(M[:, [0, 1, 3]].T, L_O.reshape(N, C, H * W)).reshape(N, 3, H, W)
         del L_O, imgs
-        self.L_adapt = lmsr[:, 0] + lmsr[:, 1]                                 # (2, H, W)
+        L_adapt = lmsr[:, 0] + lmsr[:, 1]                                      # (2, H, W)
+        L_mean = L_adapt.mean(dim=(-2, -1))                                    # per image, for the base band
+        self.log_La = torch.log10(L_adapt.mean(dim=0).clamp(1e-5, 1e5))       # (H, W), both images
+        del L_adapt
         log_l, jnd_cone, jnd_rod = photoreceptors.jnd_tables_cached(
             tuple(par["csf_sa"]), tuple(par["csf_sr_par"]), par["rod_sensitivity"], par["sensitivity_correction"])
         origin, step = float(log_l[0]), float(log_l[1] - log_l[0])
         cone = torch.as_tensor(jnd_cone, dtype=self.dtype, device=self.device)
         rod = torch.as_tensor(jnd_rod, dtype=self.dtype, device=self.device)
-        # (in place, the responses overwrite lmsr: L_adapt above is its own tensor)
-        P_LM = photoreceptors.apply_lut(lmsr[:, :2], cone, origin, step, inplace=inplace)   # L and M cones
+        if inplace:              # the responses overwrite lmsr, one plane at a time (small temporaries)
+            for n in range(N):
+                for k, lut in ((0, cone), (1, cone), (2, rod)):
+                    photoreceptors.apply_lut(lmsr[n, k], lut, origin, step, inplace=True)
+            P_LM, P_R = lmsr[:, :2], lmsr[:, 2]
+        else:
+            P_LM = photoreceptors.apply_lut(lmsr[:, :2], cone, origin, step)          # L and M cones
+            P_R = photoreceptors.apply_lut(lmsr[:, 2], rod, origin, step)
         P_C = P_LM[:, 0] + P_LM[:, 1]
-        del P_LM
-        P_R = photoreceptors.apply_lut(lmsr[:, 2], rod, origin, step, inplace=inplace)
-        del lmsr
-        P = (P_C - P_C.mean(dim=(-2, -1), keepdim=True)) + (P_R - P_R.mean(dim=(-2, -1), keepdim=True))
-        del P_C, P_R
+        if inplace:
+            P = P_C.sub_(P_C.mean(dim=(-2, -1), keepdim=True)).add_(P_R.sub_(P_R.mean(dim=(-2, -1), keepdim=True)))
+        else:
+            P = (P_C - P_C.mean(dim=(-2, -1), keepdim=True)) + (P_R - P_R.mean(dim=(-2, -1), keepdim=True))
+        del P_LM, P_C, P_R, lmsr
         self.pyr = SteerablePyramid(self.dtype, self.device)
         height = max_pyramid_height(H, W)
         bands = self.pyr.decompose(P[:, None], height)                         # each (2, C_b, h, w)
+        del P
         self.band_freq = 2.0 ** -np.arange(len(bands)) * ppd / 2.0
         # CSF-filter the base band (its own mean luminance per image, the reference's pad value)
         BB = bands[-1][:, 0]
         hb, wb = BB.shape[-2:]
         rho_bb = optics.cycdeg_grid(2 * hb, 2 * wb, self.band_freq[-1] * 2 * math.sqrt(2),
                                     dtype=self.dtype, device=self.device)
-        L_mean = self.L_adapt.mean(dim=(-2, -1))
         csf_bb = csf.ncsf(rho_bb[None], torch.log10(L_mean)[:, None, None], par)  # (2, 2hb, 2wb)
         pad = BB[0].mean()
         bands[-1] = optics.fft_filter(BB, csf_bb[..., : wb + 1], (2 * hb, 2 * wb), pad)[:, None]
         # what the bands are needed for: test - reference and the mutual masking signal
-        self.masks = [masking.mutual_masking(bd[1], bd[0]) for bd in bands]
-        self.diffs = []
+        self.masks, self.diffs = [], []
         for i in range(len(bands)):                                            # free each band once used
             bd, bands[i] = bands[i], None
+            m = bd.new_empty(bd.shape[1:])
+            for o in range(m.shape[0]):                                        # small temporaries
+                m[o] = masking.mutual_masking(bd[1, o], bd[0, o])
+            self.masks.append(m)
             self.diffs.append(bd[1] - bd[0])
+            del bd
         self.size = (H, W)
 
 
@@ -192,22 +219,11 @@ def _compute(T, R, encoding, ppd_val, par, fixations, alpha, cmf, disp, ecc_mode
     """``(P_map, C_map, Q)``, each with a leading fixation dimension (1 for the plain metric)."""
     tdtype, device = T.dtype, T.device
     C, H, W = T.shape
-    if inplace:                                  # decoded straight into the (2, C, H, W) pair
-        imgs = torch.empty((2, C, H, W), dtype=tdtype, device=device)
-        colour.decode(R, encoding, out=imgs[0])
-        colour.decode(T, encoding, out=imgs[1])
-        rel = torch.sub(imgs[1], imgs[0]).abs_().div_(imgs[0])
-    else:
-        imgs = torch.stack([colour.decode(R, encoding), colour.decode(T, encoding)])
-        rel = (imgs[1].detach() - imgs[0].detach()).abs() / imgs[0].detach()
-    # pixels that actually differ (> 0.1 %), for the quality correlate
-    diff_mask = (rel > 0.001).any(dim=0).to(tdtype)
-    del rel
-    path = _Pathway(imgs, ppd_val, par, par["rgb_display"], inplace=inplace)
-    del imgs
+    path = _Pathway(T, R, encoding, ppd_val, par, par["rgb_display"], inplace=inplace)
+    diff_mask = path.diff_mask
     diffs, masks = path.diffs, path.masks
     b_count = len(diffs)
-    log_La = torch.log10(path.L_adapt.mean(dim=0).clamp(1e-5, 1e5))
+    log_La = path.log_La
     table = torch.as_tensor(csf.csf_table(path.band_freq, par), dtype=tdtype, device=device)
     sizes = [tuple(d.shape[-2:]) for d in diffs]
     fmaps = None

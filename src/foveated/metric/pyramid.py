@@ -168,22 +168,39 @@ class SteerablePyramid:
         xp = _reflect_fft(img, c)
         Hp, Wp = xp.shape[-2:]
         X = torch.fft.rfft2(xp)
-        out = [_crop(self._irfft(X * self._spectrum("hi0", Hp, Wp), Hp, Wp), c, H, W)]
+        del xp
+        out = [_crop(self._irfft(X * self._spectrum("hi0", Hp, Wp), Hp, Wp), c, H, W).contiguous()]
         XL = X * self._spectrum("lo0", Hp, Wp)
+        del X
         if height == 0:
             out.append(_crop(self._irfft(XL, Hp, Wp), c, H, W))
             return out
-        out.append(_crop(self._irfft(XL * self._spectrum("bands", Hp, Wp), Hp, Wp), c, H, W))
+        out.append(self._oriented(XL, Hp, Wp, c, H, W))
         lo = _crop(self._irfft(XL * self._spectrum("lo", Hp, Wp), Hp, Wp), c, H, W)[..., ::2, ::2]
+        del XL
         for _ in range(1, height):
             h, w = lo.shape[-2:]
             c = 8
             xp = _reflect_fft(lo, c)
             Hp, Wp = xp.shape[-2:]
             X = torch.fft.rfft2(xp)
-            out.append(_crop(self._irfft(X * self._spectrum("bands", Hp, Wp), Hp, Wp), c, h, w))
+            del xp
+            out.append(self._oriented(X, Hp, Wp, c, h, w))
             lo = _crop(self._irfft(X * self._spectrum("lo", Hp, Wp), Hp, Wp), c, h, w)[..., ::2, ::2]
-        out.append(lo)
+            del X
+        out.append(lo.contiguous())
+        return out
+
+    def _oriented(self, X: torch.Tensor, Hp: int, Wp: int, c: int, h: int, w: int) -> torch.Tensor:
+        """The oriented bands ``(N, n_orient, h, w)`` of the spectrum ``X`` ``(N, 1, Hp, Wp // 2 + 1)``.
+
+        One orientation at a time into one contiguous tensor: the padded full-size products and
+        inverse transforms of all four at once would dominate the memory of large images.
+        """
+        S = self._spectrum("bands", Hp, Wp)
+        out = X.new_empty((X.shape[0], self.n_orient, h, w), dtype=self.dtype)
+        for o in range(self.n_orient):
+            out[:, o] = _crop(self._irfft(X[:, 0] * S[o], Hp, Wp), c, h, w)
         return out
 
     def reconstruct(self, bands: list[torch.Tensor]) -> torch.Tensor:
@@ -206,14 +223,23 @@ class SteerablePyramid:
             c = 12 if lev == 1 else 8
             u = _reflect_fft(self._upsample(res, (h, w), 2), c)
             Hp, Wp = u.shape[-2:]
-            spec = (torch.fft.rfft2(u) * self._spectrum("lo_c", Hp, Wp)
-                    + (torch.fft.rfft2(_reflect_fft(b, c)) * self._spectrum("bands_c", Hp, Wp)).sum(
-                        dim=-3, keepdim=True))
+            del res
+            # the orientations one at a time (each padded band's transform is full size)
+            S = self._spectrum("bands_c", Hp, Wp)
+            acc = None
+            for o in range(b.shape[-3]):
+                term = torch.fft.rfft2(_reflect_fft(b[:, o:o + 1], c)).mul_(S[o])
+                acc = term if acc is None else acc.add_(term)
+                del term
+            spec = torch.fft.rfft2(u).mul_(self._spectrum("lo_c", Hp, Wp)).add_(acc)
+            del u, acc
             res = _crop(self._irfft(spec, Hp, Wp), c, h, w)
+            del spec
         H, W = bands[0].shape[-2:]
         c = 12
         xp = _reflect_fft(res, c)
         Hp, Wp = xp.shape[-2:]
-        spec = (torch.fft.rfft2(xp) * self._spectrum("lo0_c", Hp, Wp)
-                + torch.fft.rfft2(_reflect_fft(bands[0], c)) * self._spectrum("hi0_c", Hp, Wp))
+        spec = torch.fft.rfft2(xp).mul_(self._spectrum("lo0_c", Hp, Wp))
+        del xp, res
+        spec.add_(torch.fft.rfft2(_reflect_fft(bands[0], c)).mul_(self._spectrum("hi0_c", Hp, Wp)))
         return _crop(self._irfft(spec, Hp, Wp), c, H, W)
