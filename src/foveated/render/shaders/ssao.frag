@@ -62,8 +62,14 @@ void main() {
     vec3 B = cross(N, T);
     mat3 TBN = mat3(T, B, N);
 
+    // A do-while, not a for loop: llvmpipe tests a loop's exit condition as a lane mask and runs the
+    // body until no lane is left, so `for (i < n)` runs it n + 1 times per 4x4 block, the last one
+    // with every lane masked off (one sample's work, a quarter of the 4-sample periphery's cost). Here
+    // the test comes after the body: n runs. Every pixel that reaches it has n >= 1 (4 at least in
+    // the named qualities); with n = 0 the body would run once but the result below ignores it.
     float occluded = 0.0;
-    for (int i = 0; i < n; ++i) {
+    int i = 0;
+    do {
         vec3 S = P.xyz + TBN * u_kernel[i] * u_radius_m;
         // u_proj is a perspective frustum: clip.xy = P[0..1][0..2] S, clip.w = -S.z
         vec2 ndc = vec2(u_proj[0][0] * S.x + u_proj[2][0] * S.z, u_proj[1][1] * S.y + u_proj[2][1] * S.z) / -S.z;
@@ -71,6 +77,7 @@ void main() {
         vec4 Q = texelFetch(u_position, spx, 0);
         float range = smoothstep(0.0, 1.0, u_radius_m / max(abs(P.z - Q.z), 1e-4));
         occluded += (Q.w > 0.5 && Q.z >= S.z + u_bias_m) ? range : 0.0;
-    }
+        ++i;
+    } while (i < n);
     f_ao = n > 0 ? 1.0 - occluded / float(n) : 1.0;
 }
