@@ -106,7 +106,12 @@ void main() {
     int taken = steps;
     vec3 fc;
     vec4 a, b;
-    for (int i = 1; i <= steps; ++i) {
+    // Both loops are do-whiles: llvmpipe tests a for loop's exit condition as a lane mask and runs
+    // its body once more per 4x4 block with every lane masked off; with the test after the body it
+    // runs exactly as often as the lanes need (steps >= 10 and u_refine >= 1 here, so the first
+    // pass is always wanted). Same image bit for bit.
+    int i = 1;
+    do {
         float t = 1.0 / mix(s_near, s_far, float(i) / float(steps));
         if (inside(u_head + t * dir, fc, a, b)) {
             t_in = t;
@@ -114,16 +119,19 @@ void main() {
             break;
         }
         t_out = t;
-    }
+        ++i;
+    } while (i <= steps);
     // Binary refinement between the last point outside and the first inside.
-    for (int j = 0; j < u_refine; ++j) {
+    int j = 0;
+    do {
         float mid = 0.5 * (t_out + t_in);
         if (inside(u_head + mid * dir, fc, a, b)) {
             t_in = mid;
         } else {
             t_out = mid;
         }
-    }
+        ++j;
+    } while (j < u_refine);
     // Shade with the layer whose depth is nearest the hit (the background on a tie, else the
     // frontmost such layer). Layers absent from the content hold 1e30 and never win. Written
     // as vector operations and selects rather than a loop indexing a per-lane array.
