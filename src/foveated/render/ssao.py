@@ -98,7 +98,6 @@ class SSAOMethod(SceneMethod):
         self.ssao_vao = ctx.vertex_array(self.ssao_prog, [])
         p = self.ssao_prog
         p["u_position"].value = 0
-        p["u_normal"].value = 1
         p["u_kernel"].write(self.kernel.tobytes())
         self.proj = r.camera.projection(self.size_px)
         p["u_proj"].write(_mat(self.proj))
@@ -127,8 +126,9 @@ class SSAOMethod(SceneMethod):
         p["u_samples_periphery"].value = float(n_periph)
         self.ao_fbo.use()
         self.ao_fbo.viewport = (0, 0, *self.size_px)
-        gb.position.use(0)
-        gb.normal.use(1)
+        gb.position.use(0)  # texture unit 0 for the samples, image units 0, 1 for the pixel itself (ssao.frag)
+        gb.position.bind_to_image(0, read=True, write=False)
+        gb.normal.bind_to_image(1, read=True, write=False)
         self.ssao_vao.render(vertices=3)
 
     def passes(self, layout: FoveationLayout, variant: str, quality):

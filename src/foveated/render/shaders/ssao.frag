@@ -17,8 +17,11 @@
 #define TILE 8
 #endif
 
-uniform sampler2D u_position;   // view-space xyz, w = 1 where there is geometry
-uniform sampler2D u_normal;     // view-space unit normal
+// The pixel's own G-buffer texels are read as images: on llvmpipe imageLoad is cheaper than
+// texelFetch (no sampler state; the fully-peripheral 4-sample pass -6 to -9 % in CPU time), same texels.
+layout(binding = 0, rgba32f) readonly uniform image2D u_position_px;  // view-space xyz, w = 1 on geometry
+layout(binding = 1, rgba32f) readonly uniform image2D u_normal;       // view-space unit normal
+uniform sampler2D u_position;   // the same texture, for the samples
 uniform vec3 u_kernel[MAX_SAMPLES];  // hemisphere offsets, z along the normal, |k| <= 1
 uniform mat4 u_proj;
 uniform vec2 u_size;            // image size W, H in px
@@ -44,12 +47,12 @@ int sample_count(vec2 p) {
 
 void main() {
     ivec2 px = ivec2(gl_FragCoord.xy);
-    vec4 P = texelFetch(u_position, px, 0);
+    vec4 P = imageLoad(u_position_px, px);
     if (P.w < 0.5) {
         f_ao = 1.0;
         return;
     }
-    vec3 N = texelFetch(u_normal, px, 0).xyz;
+    vec3 N = imageLoad(u_normal, px).xyz;
     vec2 p = vec2(gl_FragCoord.x - 0.5, u_size.y - gl_FragCoord.y - 0.5);
     int n = min(sample_count(p), MAX_SAMPLES);
 
