@@ -57,12 +57,26 @@ def csf_table(band_freq: np.ndarray, par) -> np.ndarray:
     return np.stack([ncsf(np.full(CSF_LOG_LA.shape, f), CSF_LOG_LA, par) for f in band_freq])
 
 
-def lookup(table_row: torch.Tensor, log_la: torch.Tensor) -> torch.Tensor:
-    """Linear interpolation of one row of :func:`csf_table` at ``log_la`` (already clamped)."""
-    n = table_row.shape[-1]
+def lookup_index(log_la: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Where ``log_la`` (already clamped) falls in :data:`CSF_LOG_LA`: ``(i0, frac)``, int32 and float.
+
+    Shared by the bands of one size (the tables differ, the positions do not).
+    """
+    n = CSF_LOG_LA.shape[0]
     x0, step = float(CSF_LOG_LA[0]), float(CSF_LOG_LA[1] - CSF_LOG_LA[0])
     idx = (log_la - x0) / step
-    i0 = idx.detach().floor().clamp(0, n - 2).long()
-    frac = idx - i0.to(idx.dtype)
-    lo = table_row[i0]
-    return lo + frac * (table_row[i0 + 1] - lo)
+    i0 = idx.detach().floor().clamp_(0, n - 2).to(torch.int32)
+    return i0, idx - i0.to(idx.dtype)
+
+
+def lookup(table_row: torch.Tensor, log_la: torch.Tensor | None = None, *, index=None) -> torch.Tensor:
+    """Linear interpolation of one row of :func:`csf_table` at ``log_la`` (already clamped).
+
+    ``index`` is :func:`lookup_index` of ``log_la``, when already known. The gathers use 32-bit
+    indices (``index_select``), much faster on the CPU than indexing with 64-bit ones.
+    """
+    i0, frac = lookup_index(log_la) if index is None else index
+    flat = i0.view(-1)
+    lo = table_row.index_select(0, flat).view(i0.shape)
+    step = (table_row[1:] - table_row[:-1]).index_select(0, flat).view(i0.shape)   # table[i0 + 1] - table[i0]
+    return lo + frac * step

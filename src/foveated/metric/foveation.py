@@ -80,10 +80,41 @@ def foveation_factor(ecc_deg: np.ndarray, b: int, alpha: float, cmf="dougherty20
     return 1.0 - (1.0 - rel) ** (1.0 + alpha * (1.0 - S_b))      # Swafford 2016, Eq. 3
 
 
+def _relative_cmf_simple(fixations, H, W, h_b, w_b, *, ppd, cmf, device) -> torch.Tensor:
+    """``M(e) / M(0)`` ``(F, h_b, w_b)`` (float64) for the "simple" eccentricity model, in torch.
+
+    The expressions of :func:`band_eccentricity` and ``CorticalMagnification.relative``, in
+    place on one float64 map per fixation (multi-threaded, no NumPy temporaries).
+    """
+    x, y = (torch.as_tensor(v, dtype=torch.float64, device=device) for v in band_pixel_positions(H, W, h_b, w_b))
+    d_px = 0.5 / math.tan(math.radians(0.5 / ppd))
+    e2 = get_cmf(cmf).e2_deg
+    out = torch.empty((fixations.shape[0], h_b, w_b), dtype=torch.float64, device=device)
+    for k, (xf, yf) in enumerate(fixations):
+        e = torch.hypot(x[None, :] - xf, y[:, None] - yf, out=out[k]).div_(d_px).atan_().rad2deg_()
+        torch.div(e2, e.add_(e2), out=e)                            # M(e) / M(0) = e2 / (e + e2)
+    return out
+
+
 def factor_maps(fixations, H, W, band_sizes, *, ppd, alpha, cmf, display, model, dtype, device):
-    """Per-band ``(F, 1, h_b, w_b)`` tensors of ``F_b`` for all bands but the base band."""
-    maps = []
+    """Per-band ``(F, 1, h_b, w_b)`` tensors of ``F_b`` for all bands but the base band.
+
+    ``M(e) / M(0)`` is computed once per band size (the high-pass residual and the first
+    oriented level share the full resolution).
+    """
+    maps, rel_of_size = [], {}
     for b, (h_b, w_b) in enumerate(band_sizes[:-1], start=1):
-        e = band_eccentricity(fixations, H, W, h_b, w_b, ppd=ppd, display=display, model=model)
-        maps.append(torch.as_tensor(foveation_factor(e, b, alpha, cmf)[:, None], dtype=dtype, device=device))
+        rel = rel_of_size.get((h_b, w_b))
+        if rel is None:
+            if model == "simple":
+                rel = _relative_cmf_simple(fixations, H, W, h_b, w_b, ppd=ppd, cmf=cmf, device=device)
+            else:
+                e = band_eccentricity(fixations, H, W, h_b, w_b, ppd=ppd, display=display, model=model)
+                rel = torch.as_tensor(get_cmf(cmf).relative(e), dtype=torch.float64, device=device)
+            rel_of_size[(h_b, w_b)] = rel
+        S_b = 2.0 ** -(b - 1)
+        # Swafford 2016, Eq. 3: F_b = 1 - (1 - M(e)/M(0))^(1 + alpha (1 - S_b)), as foveation_factor
+        F_b = torch.sub(1.0, rel).pow_(1.0 + alpha * (1.0 - S_b)).neg_().add_(1.0)
+        maps.append(F_b.to(dtype)[:, None])
+        del F_b
     return maps

@@ -20,6 +20,7 @@ import torch
 
 from ..errors import FoveatedError
 from . import colour, csf, foveation, masking, optics, photoreceptors, pooling
+from ._memory import release_freed_memory
 from .options import resolve_options
 from .presets import get_preset
 from .pyramid import SteerablePyramid, max_pyramid_height
@@ -28,6 +29,9 @@ from .resize import imresize
 __all__ = ["HDRVDPResult", "hdrvdp"]
 
 _DTYPES = {"float32": torch.float32, "float64": torch.float64}
+#: Images above this many pixels return freed heap memory to the system after the
+#: fixation-independent stages and at the end (see ``_memory``); smaller ones keep it for speed.
+_TRIM_PIXELS = 1 << 22
 _REPORTED = ("peak_sensitivity", "mask_p", "mask_q", "mask_self", "mask_xo", "mask_xn", "psych_func_slope",
              "surround_l", "rgb_display", "do_mtf", "do_masking", "do_spatial_pooling")
 
@@ -220,6 +224,9 @@ def _compute(T, R, encoding, ppd_val, par, fixations, alpha, cmf, disp, ecc_mode
     tdtype, device = T.dtype, T.device
     C, H, W = T.shape
     path = _Pathway(T, R, encoding, ppd_val, par, par["rgb_display"], inplace=inplace)
+    trim = H * W > _TRIM_PIXELS and device.type == "cpu"
+    if trim:
+        release_freed_memory()
     diff_mask = path.diff_mask
     diffs, masks = path.diffs, path.masks
     b_count = len(diffs)
@@ -233,6 +240,7 @@ def _compute(T, R, encoding, ppd_val, par, fixations, alpha, cmf, disp, ecc_mode
     n_fix = 1 if fixations is None else fixations.shape[0]
     D_bands, Q_loss = [], torch.zeros(n_fix, dtype=tdtype, device=device)
     lo_la, hi_la = float(csf.CSF_LOG_LA[0]), float(csf.CSF_LOG_LA[-1])
+    la_index = {}
     for b in range(1, b_count + 1):
         size = sizes[b - 1]
         ex, M_q = masking.band_terms(diffs[b - 1], masks, b, b_count, par, inplace=inplace)
@@ -240,8 +248,9 @@ def _compute(T, R, encoding, ppd_val, par, fixations, alpha, cmf, disp, ecc_mode
         if b == b_count:
             CSF_b = 1.0                                                        # base band: N_nCSF = 1
         else:
-            log_La_b = imresize(log_La, size).clamp(lo_la, hi_la)
-            CSF_b = csf.lookup(table[b - 1], log_La_b)[None, None]            # (1, 1, h, w)
+            if size not in la_index:                                           # once per band size
+                la_index = {size: csf.lookup_index(imresize(log_La, size).clamp(lo_la, hi_la))}
+            CSF_b = csf.lookup(table[b - 1], index=la_index[size])[None, None]  # (1, 1, h, w)
             if fmaps is not None:
                 CSF_b = CSF_b * fmaps[b - 1]                                   # Swafford 2016, Eq. 3
         D = masking.band_d(ex, M_q, CSF_b, b, par, inplace=inplace)
@@ -256,6 +265,8 @@ def _compute(T, R, encoding, ppd_val, par, fixations, alpha, cmf, disp, ecc_mode
     S = path.pyr.reconstruct(D_bands)[:, 0].abs()
     del D_bands
     P_map, C_map = pooling.probability(S, par["do_spatial_pooling"])
+    if trim:
+        release_freed_memory()
     return P_map, C_map, 100.0 - Q_loss
 
 

@@ -65,12 +65,28 @@ def _reflect_fft(x: torch.Tensor, c: int) -> torch.Tensor:
     return F.pad(xp, (0, ew, 0, eh)) if eh or ew else xp
 
 
-@lru_cache(maxsize=48)
+#: Padded sizes (pixels) above which filter spectra are recomputed instead of cached: the
+#: full-resolution spectra of a 4K image would hold about 250 MB between calls.
+_CACHE_MAX_PIXELS = 1 << 22
+
+
 def _kernel_spectrum(name: str, Hp: int, Wp: int, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
     """rfft2 of the named sp3 filter(s), arranged so that ``irfft2(X * S)`` correlates with them.
 
-    Cached per padded size: rows of the reference set and frames of a video share them.
+    Cached per padded size up to :data:`_CACHE_MAX_PIXELS`: rows of the reference set and
+    frames of a video share them.
     """
+    if Hp * Wp > _CACHE_MAX_PIXELS:
+        return _kernel_spectrum_uncached(name, Hp, Wp, dtype, device)
+    return _kernel_spectrum_cached(name, Hp, Wp, dtype, device)
+
+
+@lru_cache(maxsize=48)
+def _kernel_spectrum_cached(name: str, Hp: int, Wp: int, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
+    return _kernel_spectrum_uncached(name, Hp, Wp, dtype, device)
+
+
+def _kernel_spectrum_uncached(name: str, Hp: int, Wp: int, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
     f = sp3_filters()
     k = torch.as_tensor(f[name], dtype=dtype, device=device)
     kh, kw = k.shape[-2:]
