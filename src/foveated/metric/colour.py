@@ -58,8 +58,10 @@ def decode(img: torch.Tensor, encoding: str, *, out: torch.Tensor | None = None)
     if e == "sRGB-display":
         a, thr = 0.055, 0.04045                                 # IEC 61966-2-1 inverse transfer
         if out is not None:
-            hi = torch.clamp(img, min=thr, out=out).add_(a).div_(1 + a).pow_(2.4)
-            return torch.where(img <= thr, img / 12.92, hi, out=out).mul_(99.0).add_(1.0)
+            v = out.copy_(img)                 # one strided read of an H x W x 3 input, then contiguous
+            hi = v.clamp_min(thr).add_(a).div_(1 + a).pow_(2.4)
+            low = v <= thr
+            return torch.where(low, v.div_(12.92), hi, out=out).mul_(99.0).add_(1.0)
         lin = torch.where(img <= thr, img / 12.92, ((img.clamp_min(thr) + a) / (1 + a)) ** 2.4)
         return 99.0 * lin + 1.0
     if e == "XYZ":
