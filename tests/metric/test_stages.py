@@ -1,0 +1,58 @@
+"""Stage-level identities behind the metric's fast paths: the pruned MTF filtering equals filtering the
+explicit padded canvas, and the in-place (no-gradient) arithmetic equals the autograd path."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from foveated.metric import hdrvdp
+from foveated.metric.optics import fft_filter, mtf_half, parity_rows
+
+
+def _canvas_filter(x, half, size, pad):
+    """HDR-VDP's fast_conv_fft written out: pad to ``size`` with ``pad``, rfft2, multiply, irfft2, crop."""
+    H, W = x.shape[-2:]
+    H2, W2 = size
+    canvas = torch.full((*x.shape[:-2], H2, W2), float(pad), dtype=x.dtype)
+    canvas[..., :H, :W] = x
+    return torch.fft.irfft2(torch.fft.rfft2(canvas) * half, s=size)[..., :H, :W]
+
+
+@pytest.mark.parametrize("H, W, H2", [(20, 34, 40), (21, 17, 42), (20, 34, 45)])
+def test_pruned_fft_filter_equals_the_padded_canvas(H, W, H2):
+    rng = np.random.default_rng(3)
+    x = torch.from_numpy(10 ** rng.uniform(0, 2, (2, H, W)))
+    W2 = 2 * W
+    rho = torch.from_numpy(np.hypot(*np.meshgrid(np.fft.rfftfreq(W2), np.fft.fftfreq(H2))))
+    half = torch.exp(-3.0 * rho) + 0.1 / (1 + 20 * rho)          # real, even, MTF-like
+    want = _canvas_filter(x, half, (H2, W2), 7.5)
+    got = fft_filter(x, half, (H2, W2), 7.5)
+    torch.testing.assert_close(got, want, rtol=1e-12, atol=1e-12)
+    if H2 == 2 * H:                                            # the precomputed (transposed) parity layout
+        torch.testing.assert_close(fft_filter(x, parity_rows(half), (H2, W2), 7.5), want, rtol=1e-12, atol=1e-12)
+
+
+def test_cached_mtf_table_is_the_mtf_on_the_half_plane():
+    a, b = (0.424839, 0.125214, 0.0999, 0.0399), (0.028, 0.37, 37, 360)
+    f_even, f_odd = mtf_half(600, 34, 40.0, a, b, torch.float64, torch.device("cpu"))
+    fy = np.fft.fftfreq(600) * 40.0                             # cycles/degree: k (ppd / 2) / (n / 2)
+    fx = np.fft.rfftfreq(34) * 40.0
+    rho = np.hypot(fy[:, None], fx[None, :])
+    m = sum(ak * np.exp(-bk * rho) for ak, bk in zip(a, b, strict=True))
+    np.testing.assert_allclose(f_even.numpy(), m[0::2].T, rtol=1e-13)
+    np.testing.assert_allclose(f_odd.numpy(), m[1::2].T, rtol=1e-13)
+
+
+@pytest.mark.parametrize("fixation", [None, [(10.0, 30.0), (60.0, 5.0)]])
+def test_in_place_path_equals_the_autograd_path(fixation):
+    rng = np.random.default_rng(11)
+    ref = np.clip(0.5 + 0.2 * rng.standard_normal((48, 72, 3)), 0, 1)
+    test = np.clip(ref + 0.03 * rng.standard_normal(ref.shape), 0, 1)
+    kw = dict(ppd=30.0, color_encoding="sRGB-display", dtype="float64", fixation=fixation, preset="ssao")
+    plain = hdrvdp(test, ref, **kw)                              # no gradient wanted: in place
+    tt = torch.tensor(test, requires_grad=True)
+    graph = hdrvdp(tt, ref, **kw)                                # autograd path
+    for k in ("P_map", "C_map", "Q", "C_max", "P_det"):
+        torch.testing.assert_close(getattr(graph, k).detach(), getattr(plain, k), rtol=1e-10, atol=1e-12)
