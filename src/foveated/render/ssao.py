@@ -97,7 +97,6 @@ class SSAOMethod(SceneMethod):
             "ssao.frag", MAX_SAMPLES=REFERENCE_SAMPLES, TILE=TILE_PX))
         self.ssao_vao = ctx.vertex_array(self.ssao_prog, [])
         p = self.ssao_prog
-        p["u_position"].value = 0
         p["u_kernel"].write(self.kernel.tobytes())
         self.proj = r.camera.projection(self.size_px)
         p["u_proj"].write(_mat(self.proj))
@@ -126,8 +125,7 @@ class SSAOMethod(SceneMethod):
         p["u_samples_periphery"].value = float(n_periph)
         self.ao_fbo.use()
         self.ao_fbo.viewport = (0, 0, *self.size_px)
-        gb.position.use(0)  # texture unit 0 for the samples, image units 0, 1 for the pixel itself (ssao.frag)
-        gb.position.bind_to_image(0, read=True, write=False)
+        gb.position.bind_to_image(0, read=True, write=False)  # image units 0, 1 (ssao.frag)
         gb.normal.bind_to_image(1, read=True, write=False)
         self.ssao_vao.render(vertices=3)
 

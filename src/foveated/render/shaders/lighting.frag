@@ -70,15 +70,24 @@ void main() {
 #endif
     float h = 0.5 + 0.5 * dot(N, u_sky_up);
     vec3 ambient = A * mix(u_ambient_ground, u_ambient_sky, h) * ao;
-    vec3 color = vec3(0.0);
+    vec3 diffuse = vec3(0.0), specular = vec3(0.0);
     for (int i = 0; i < NUM_LIGHTS; ++i) {
         vec3 Lv = u_light_pos[i] - P.xyz;
         float d2 = dot(Lv, Lv);
         vec3 L = Lv * inversesqrt(d2);
         float ndl = max(dot(N, L), 0.0);
         vec3 H = normalize(L + V);
-        float spec = pow(max(dot(N, H), 0.0), 32.0) * 0.15;
-        color += (A * ndl + spec * ndl) * u_light_color[i] / (1.0 + d2);
+        // Blinn-Phong (n.h)^32 by five squarings: llvmpipe's pow is exp2(32 log2 x), two
+        // polynomial approximations per light; the squarings differ from it by <= 1.2e-7 in the output
+        float nh = max(dot(N, H), 0.0);
+        nh *= nh; nh *= nh; nh *= nh; nh *= nh; nh *= nh;
+        float spec = nh * 0.15;
+        // one division per light, and the albedo applied once after the loop:
+        // sum_i (A ndl + spec ndl) c_i / (1 + d2) = A sum_i E_i + sum_i spec E_i
+        vec3 E = u_light_color[i] * (ndl / (1.0 + d2));  // irradiance, inverse-square falloff
+        diffuse += E;
+        specular += spec * E;
     }
+    vec3 color = A * diffuse + specular;
     f_color = vec4(ambient + color * mix(1.0, ao, AO_DIRECT), alpha);
 }

@@ -33,7 +33,10 @@ float fbm(vec3 p) {
 }
 
 vec3 albedo(int material, vec3 w, vec3 n) {
-    float grain = fbm(w * 4.0);
+    // One fbm per pixel: wood's grain runs along x, every other material's is isotropic. The
+    // argument is selected, not the result: llvmpipe runs both sides of a branch for a whole
+    // 4x4 block, so two fbm calls (one per side) cost twice one call with a selected argument.
+    float grain = fbm(material == 2 ? vec3(w.x * 0.5, w.y * 30.0, w.z * 30.0) : w * 4.0);
     if (material == 0) {  // stone: blocks 0.6 x 0.3 m with darker joints
         vec2 uv = abs(n.y) > 0.7 ? w.xz : (abs(n.x) > abs(n.z) ? w.zy : w.xy);
         vec2 b = vec2(uv.x / 0.6 + 0.5 * floor(uv.y / 0.3), uv.y / 0.3);
@@ -47,8 +50,7 @@ vec3 albedo(int material, vec3 w, vec3 n) {
         return mix(vec3(0.55, 0.52, 0.47), vec3(0.2, 0.19, 0.18), c) * (0.85 + 0.3 * grain);
     }
     if (material == 2) {  // wood: grain along x
-        float g = fbm(vec3(w.x * 0.5, w.y * 30.0, w.z * 30.0));
-        return vec3(0.36, 0.2, 0.1) * (0.7 + 0.6 * g);
+        return vec3(0.36, 0.2, 0.1) * (0.7 + 0.6 * grain);
     }
     if (material == 3) {  // bunnies: pale clay
         return vec3(0.78, 0.76, 0.72) * (0.9 + 0.2 * grain);

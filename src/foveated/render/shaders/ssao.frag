@@ -17,11 +17,10 @@
 #define TILE 8
 #endif
 
-// The pixel's own G-buffer texels are read as images: on llvmpipe imageLoad is cheaper than
-// texelFetch (no sampler state; the fully-peripheral 4-sample pass -6 to -9 % in CPU time), same texels.
-layout(binding = 0, rgba32f) readonly uniform image2D u_position_px;  // view-space xyz, w = 1 on geometry
-layout(binding = 1, rgba32f) readonly uniform image2D u_normal;       // view-space unit normal
-uniform sampler2D u_position;   // the same texture, for the samples
+// The G-buffer is read as images, not samplers: on llvmpipe imageLoad is cheaper than texelFetch
+// (SSAO pass, CPU time: 960x540 -4 to -9 %, 1920x1080 -4 to -15 %), the same texels.
+layout(binding = 0, rgba32f) readonly uniform image2D u_position;  // view-space xyz, w = 1 on geometry
+layout(binding = 1, rgba32f) readonly uniform image2D u_normal;    // view-space unit normal
 uniform vec3 u_kernel[MAX_SAMPLES];  // hemisphere offsets, z along the normal, |k| <= 1
 uniform mat4 u_proj;
 uniform vec2 u_size;            // image size W, H in px
@@ -47,7 +46,7 @@ int sample_count(vec2 p) {
 
 void main() {
     ivec2 px = ivec2(gl_FragCoord.xy);
-    vec4 P = imageLoad(u_position_px, px);
+    vec4 P = imageLoad(u_position, px);
     if (P.w < 0.5) {
         f_ao = 1.0;
         return;
@@ -77,7 +76,7 @@ void main() {
         // u_proj is a perspective frustum: clip.xy = P[0..1][0..2] S, clip.w = -S.z
         vec2 ndc = vec2(u_proj[0][0] * S.x + u_proj[2][0] * S.z, u_proj[1][1] * S.y + u_proj[2][1] * S.z) / -S.z;
         ivec2 spx = ivec2(clamp((ndc * 0.5 + 0.5) * u_size, vec2(0.0), u_size - 1.0));
-        vec4 Q = texelFetch(u_position, spx, 0);
+        vec4 Q = imageLoad(u_position, spx);
         float range = smoothstep(0.0, 1.0, u_radius_m / max(abs(P.z - Q.z), 1e-4));
         occluded += (Q.w > 0.5 && Q.z >= S.z + u_bias_m) ? range : 0.0;
         ++i;
