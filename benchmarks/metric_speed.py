@@ -161,7 +161,9 @@ def main() -> None:
              f"commit {meta_before['commit']}{' (dirty)' if meta_before['dirty'] else ''}, {meta_before['cpu']}, "
              f"{meta_before['cores']} cores, torch {torch.__version__}, {meta['renderer']}, {meta_before['date_utc']}",
              f"load average before {meta_before['load_avg_1_5_15']}, after {meta['after']['load_avg_1_5_15']} "
-             "(other jobs were running on this machine: wall times are inflated, CPU times and ratios steadier)", "",
+             + ("(other jobs were running on this machine: wall times are inflated, CPU times and ratios steadier)"
+                if meta_before["load_avg_1_5_15"][0] > 0.5 else
+                "(no other jobs at the start; the benchmark's own two threads make the load after)"), "",
              "| device | size | case | median wall s | median CPU s | peak RSS MB | runs |",
              "|---|---|---|---|---|---|---|"]
     for r in rows:
