@@ -260,6 +260,9 @@ def _compute(T, R, encoding, ppd_val, par, fixations, alpha, cmf, disp, ecc_mode
         Dt = masking.transduce(D, b, par, inplace=inplace)
         del D
         D_bands.append(Dt.expand(n_fix, *Dt.shape[1:]))
+        del Dt
+        if trim and b <= 2:                      # after each full-resolution band
+            release_freed_memory()
     masks = None
     path.masks = path.diffs = None
     S = path.pyr.reconstruct(D_bands)[:, 0].abs()

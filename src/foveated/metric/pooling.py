@@ -28,9 +28,10 @@ def band_quality_weight(freq: float, par) -> float:
 
 def quality_term(D: torch.Tensor, mask: torch.Tensor, w_f: float) -> torch.Tensor:
     """One band's contribution to ``100 - Q`` per leading (fixation) index: ``D`` is ``(F, C, H, W)``."""
-    Dp = D * mask
-    n = Dp.shape[-1] * Dp.shape[-2]
-    msre = torch.sqrt((Dp ** 2).sum(dim=(-2, -1))) / n       # (F, C)
+    n = D.shape[-1] * D.shape[-2]
+    # one channel at a time: masked, squared copies of a whole full-resolution band are large
+    sq = torch.stack([((D[:, c] * mask) ** 2).sum(dim=(-2, -1)) for c in range(D.shape[1])], dim=1)
+    msre = torch.sqrt(sq) / n                                 # (F, C)
     return ((torch.log(msre + _EPS) - math.log(_EPS)) * w_f).sum(dim=-1)
 
 
