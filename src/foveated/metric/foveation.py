@@ -27,7 +27,8 @@ import torch
 from ..errors import FoveatedError
 from ..vision import eccentricity, get_cmf
 
-__all__ = ["ECC_MODELS", "band_eccentricity", "check_fixations", "foveation_factor"]
+__all__ = ["ECC_MODELS", "band_eccentricity", "check_fixations", "factor_maps", "foveation_factor",
+           "iter_factor_maps"]
 
 ECC_MODELS = ("simple", "exact")
 
@@ -96,25 +97,30 @@ def _relative_cmf_simple(fixations, H, W, h_b, w_b, *, ppd, cmf, device) -> torc
     return out
 
 
-def factor_maps(fixations, H, W, band_sizes, *, ppd, alpha, cmf, display, model, dtype, device):
-    """Per-band ``(F, 1, h_b, w_b)`` tensors of ``F_b`` for all bands but the base band.
+def iter_factor_maps(fixations, H, W, band_sizes, *, ppd, alpha, cmf, display, model, dtype, device):
+    """The ``(F, 1, h_b, w_b)`` maps of :func:`factor_maps`, one band at a time.
 
     ``M(e) / M(0)`` is computed once per band size (the high-pass residual and the first
-    oriented level share the full resolution).
+    oriented level share the full resolution) and only the current size's is kept.
     """
-    maps, rel_of_size = [], {}
+    rel, rel_size = None, None
     for b, (h_b, w_b) in enumerate(band_sizes[:-1], start=1):
-        rel = rel_of_size.get((h_b, w_b))
-        if rel is None:
+        if (h_b, w_b) != rel_size:
+            rel = None
             if model == "simple":
                 rel = _relative_cmf_simple(fixations, H, W, h_b, w_b, ppd=ppd, cmf=cmf, device=device)
             else:
                 e = band_eccentricity(fixations, H, W, h_b, w_b, ppd=ppd, display=display, model=model)
                 rel = torch.as_tensor(get_cmf(cmf).relative(e), dtype=torch.float64, device=device)
-            rel_of_size[(h_b, w_b)] = rel
+            rel_size = (h_b, w_b)
         S_b = 2.0 ** -(b - 1)
         # Swafford 2016, Eq. 3: F_b = 1 - (1 - M(e)/M(0))^(1 + alpha (1 - S_b)), as foveation_factor
         F_b = torch.sub(1.0, rel).pow_(1.0 + alpha * (1.0 - S_b)).neg_().add_(1.0)
-        maps.append(F_b.to(dtype)[:, None])
+        yield F_b.to(dtype)[:, None]
         del F_b
-    return maps
+
+
+def factor_maps(fixations, H, W, band_sizes, *, ppd, alpha, cmf, display, model, dtype, device):
+    """Per-band ``(F, 1, h_b, w_b)`` tensors of ``F_b`` for all bands but the base band."""
+    return list(iter_factor_maps(fixations, H, W, band_sizes, ppd=ppd, alpha=alpha, cmf=cmf, display=display,
+                                 model=model, dtype=dtype, device=device))

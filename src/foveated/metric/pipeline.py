@@ -193,6 +193,8 @@ class _Pathway:
         else:
             P = (P_C - P_C.mean(dim=(-2, -1), keepdim=True)) + (P_R - P_R.mean(dim=(-2, -1), keepdim=True))
         del P_LM, P_C, P_R, lmsr
+        if H * W > _TRIM_PIXELS and self.device.type == "cpu":
+            release_freed_memory()               # the optics' and lookups' temporaries, before the pyramid
         self.pyr = SteerablePyramid(self.dtype, self.device)
         height = max_pyramid_height(H, W)
         bands = self.pyr.decompose(P[:, None], height)                         # each (2, C_b, h, w)
@@ -235,8 +237,8 @@ def _compute(T, R, encoding, ppd_val, par, fixations, alpha, cmf, disp, ecc_mode
     sizes = [tuple(d.shape[-2:]) for d in diffs]
     fmaps = None
     if fixations is not None:
-        fmaps = foveation.factor_maps(fixations, H, W, sizes, ppd=ppd_val, alpha=alpha, cmf=cmf,
-                                      display=disp, model=ecc_model, dtype=tdtype, device=device)
+        fmaps = foveation.iter_factor_maps(fixations, H, W, sizes, ppd=ppd_val, alpha=alpha, cmf=cmf,
+                                           display=disp, model=ecc_model, dtype=tdtype, device=device)
     n_fix = 1 if fixations is None else fixations.shape[0]
     D_bands, Q_loss = [], torch.zeros(n_fix, dtype=tdtype, device=device)
     lo_la, hi_la = float(csf.CSF_LOG_LA[0]), float(csf.CSF_LOG_LA[-1])
@@ -251,8 +253,10 @@ def _compute(T, R, encoding, ppd_val, par, fixations, alpha, cmf, disp, ecc_mode
             if size not in la_index:                                           # once per band size
                 la_index = {size: csf.lookup_index(imresize(log_La, size).clamp(lo_la, hi_la))}
             CSF_b = csf.lookup(table[b - 1], index=la_index[size])[None, None]  # (1, 1, h, w)
-            if fmaps is not None:
-                CSF_b = CSF_b * fmaps[b - 1]                                   # Swafford 2016, Eq. 3
+            if fmaps is not None:                                              # Swafford 2016, Eq. 3
+                F_b = next(fmaps)
+                CSF_b = CSF_b.mul_(F_b) if inplace and F_b.shape == CSF_b.shape else CSF_b * F_b
+                del F_b
         D = masking.band_d(ex, M_q, CSF_b, b, par, inplace=inplace)
         del ex, M_q
         w_f = pooling.band_quality_weight(path.band_freq[b - 1], par)
