@@ -176,8 +176,8 @@ def write_md(res: dict, path: Path) -> None:
              "",
              f"Machine: {res['machine']['nproc']} CPUs, {res['machine']['cpu']}; renderer "
              f"{res['renderer']['renderer']}; commit {res['commit']}{' (+ uncommitted src)' if res['dirty'] else ''}.",
-             f"Load before: `{res['load_before']}`; after: `{res['load_after']}` (other helpers share the 2 cores: "
-             "CPU times are the steadier measure).",
+             f"Load before: `{res['load_before']}`; after: `{res['load_after']}` (CPU times are the steadier "
+             "measure where other jobs share the cores).",
              f"Each pass timed alone with ctx.finish() around it; medians of {res['frames']} interleaved frames "
              "after one warm-up. ms = process CPU time (wall in brackets). 'readback' is not part of a frame.",
              ""]

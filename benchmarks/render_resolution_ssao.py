@@ -147,8 +147,8 @@ def run(args) -> dict:
         "clock": "wall-clock+finish" if is_software() else "gpu-timer-query",
         "commit": _sh("git", "rev-parse", "--short", "HEAD"),
         "load_before": load_before, "load_after": _sh("uptime"),
-        "note": "other helpers' jobs shared the 2 CPU cores during this run; reference and foveated frames "
-                "were interleaved so that load affects both",
+        "note": (args.note + "; " if args.note else "") + "reference and foveated frames were interleaved so "
+                "that any other load affects both",
         "display": args.display, "warmup": args.warmup, "wall_s": time.time() - t_start,
         "rows": rows,
     }
@@ -247,6 +247,7 @@ def main(argv=None) -> int:
     p.add_argument("--fixations", type=int, default=3, help="fixations at <= 1080p (up to 3)")
     p.add_argument("--fixations-4k", type=int, default=2, help="fixations above 1080p (up to 3)")
     p.add_argument("--warmup", type=int, default=1)
+    p.add_argument("--note", default="", help="what else ran on the machine, for the results file")
     p.add_argument("--out", default=str(Path(__file__).parent / "results"))
     args = p.parse_args(argv)
     try:

@@ -384,15 +384,15 @@ def run_profile(args, log) -> None:
 
 def _md_run(run) -> list[str]:
     meta, a, rows = run["meta"], run["args"], run["rows"]
-    dirty = " (tree dirty with other helpers' uncommitted files)" if meta["dirty"] else ""
+    dirty = " (with uncommitted changes in the tree)" if meta["dirty"] else ""
     lines = [f"## {' + '.join(run['methods'])}: commit {meta['commit']}{dirty}",
              "",
              f"{meta['cpu']}, {meta['cores']} cores (`nproc` {meta['nproc']}); renderer {meta['renderer']}; clock "
              f"{meta['clock']}; {meta['date_utc']}; load average (1, 5, 15 min) before "
              f"{', '.join(f'{x:.1f}' for x in meta['load_before'])}, after "
              f"{', '.join(f'{x:.1f}' for x in meta['load_after'])}"
-             f"{' (other jobs shared the cores: absolute times inflated)' if meta['load_before'][0] > 1.5 else ''}; "
-             "ratios come from interleaved frames of the same run.",
+             " (this run's own threads count in it: about 2 when nothing else runs); ratios come from interleaved "
+             "frames of the same run.",
              f"{a['frames']} frames per variant after {a['warmup']} warm-up, medians. Tessellation: fractal terrain "
              f"513x513, {a['tiles'][0]}x{a['tiles'][1]} tiles, reference level 64. Ray casting: generated room, "
              f"cube faces {a['face_size']}, 6 object layers + background, reference 120 steps + {REFINE_STEPS} "
