@@ -240,14 +240,17 @@ class SteerablePyramid:
             u = _reflect_fft(self._upsample(res, (h, w), 2), c)
             Hp, Wp = u.shape[-2:]
             del res
-            # the orientations one at a time (each padded band's transform is full size)
-            S = self._spectrum("bands_c", Hp, Wp)
+            # the orientations one at a time (each padded band's transform is full size). The
+            # rotated band filters are the negated band filters (see _spectrum): their sum is
+            # subtracted instead of negating the cached spectrum per call, the same numbers
+            # (a sign change is exact).
+            S = self._spectrum("bands", Hp, Wp)
             acc = None
             for o in range(b.shape[-3]):
                 term = torch.fft.rfft2(_reflect_fft(b[:, o:o + 1], c)).mul_(S[o])
                 acc = term if acc is None else acc.add_(term)
                 del term
-            spec = torch.fft.rfft2(u).mul_(self._spectrum("lo_c", Hp, Wp)).add_(acc)
+            spec = torch.fft.rfft2(u).mul_(self._spectrum("lo_c", Hp, Wp)).sub_(acc)
             del u, acc
             res = _crop(self._irfft(spec, Hp, Wp), c, h, w)
             del spec
