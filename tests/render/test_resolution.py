@@ -166,3 +166,24 @@ def test_inset_mask_keeps_the_circle_and_rejects_the_corners(gl, method):
     assert np.all(w[r < radius] == 1.0)
     outside = r > radius / math.cos(math.pi / INSET_SIDES) + 0.5
     assert outside.sum() > 500 and np.all(w[outside] == 0.0)
+
+
+def test_inset_mask_writes_depth_only(gl, method):
+    # The mask pass has no colour outputs: drawn into the G-buffer's colour targets it left
+    # undefined values there (0 and NaN on llvmpipe), which a pixel without geometry inside the
+    # window would then have shown. It must leave position and normal as they were.
+    from foveated.render.resolution import inset_rect
+
+    rect = inset_rect(LAYOUT)
+    x0, y0, x1, y1 = rect
+    gb = method.renderer.gbuffer(method._inset_capacity(LAYOUT))
+    vp = (0, 0, x1 - x0, y1 - y0)
+    gb.fbo.use()
+    gb.fbo.clear(7.0, 7.0, 7.0, 7.0, depth=0.0, viewport=vp)
+    method._fovea_mask(LAYOUT, rect, gb)
+    cw, ch = gb.size
+    for tex in (gb.position, gb.normal):
+        a = np.frombuffer(tex.read(), np.float32).reshape(ch, cw, 4)[: y1 - y0, : x1 - x0]
+        assert np.all(a == 7.0)
+    d = np.frombuffer(gb.depth.read(), np.float32).reshape(ch, cw)[: y1 - y0, : x1 - x0]
+    assert d.min() == 0.0 and d.max() == 1.0        # the polygon at depth 1, the corners still 0

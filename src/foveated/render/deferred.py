@@ -109,6 +109,10 @@ class GBuffer:
             t.filter = (ctx.NEAREST, ctx.NEAREST)
         self.fbo = ctx.framebuffer([self.position, self.normal], self.depth)
         self.clear_fbo = ctx.framebuffer([self.position], self.depth)  # what a frame must clear
+        # depth only, for passes that shape the depth test (the foveal inset's mask): drawn into
+        # self.fbo, a fragment shader without colour outputs leaves undefined values (NaN on
+        # llvmpipe) in position and normal
+        self.depth_fbo = ctx.framebuffer(depth_attachment=self.depth)
 
     def clear(self, viewport=None, *, depth: float = 1.0):
         """Clear the position (``w = 0``: no geometry) and the depth (to ``depth``) inside ``viewport``."""
@@ -117,7 +121,7 @@ class GBuffer:
         self.clear_fbo.clear(0.0, 0.0, 0.0, 0.0, depth=depth, viewport=vp)
 
     def release(self):
-        for o in (self.fbo, self.clear_fbo, self.position, self.normal, self.depth):
+        for o in (self.fbo, self.clear_fbo, self.depth_fbo, self.position, self.normal, self.depth):
             o.release()
 
 

@@ -169,19 +169,26 @@ class ResolutionMethod(SceneMethod):
 
     def _fovea_gbuffer(self, layout: FoveationLayout, rect):
         r = self.renderer
-        ctx = r.ctx
         x0, y0, x1, y1 = rect
         vp = (0, 0, x1 - x0, y1 - y0)
         gb = r.gbuffer(self._inset_capacity(layout))
         gb.clear(vp, depth=0.0)
-        gb.fbo.use()
-        gb.fbo.viewport = vp
-        # depth 1 inside the window's polygon, 0 outside: the G-buffer pass rejects the corners early
+        self._fovea_mask(layout, rect, gb)
+        r.draw_gbuffer(gb, r.camera.projection(self.size_px, rect), viewport=vp, clear=False)
+
+    def _fovea_mask(self, layout: FoveationLayout, rect, gb) -> None:
+        """Depth 1 inside the window's polygon (the rest of ``rect`` keeps its depth, 0 after the clear):
+        the G-buffer pass then rejects the rectangle's corners early. Depth only: the G-buffer's
+        colour targets are left as they are."""
+        ctx = self.renderer.ctx
+        x0, y0, x1, y1 = rect
+        gb.depth_fbo.use()
+        gb.depth_fbo.viewport = (0, 0, x1 - x0, y1 - y0)
         ctx.enable(ctx.DEPTH_TEST)
         ctx.depth_func = "1"
         self._set_polygon(self.mask_prog, layout, rect, layout.foveal_radius_px + MASK_MARGIN_PX)
         self.mask_vao.render(vertices=3 * INSET_SIDES)
-        r.draw_gbuffer(gb, r.camera.projection(self.size_px, rect), viewport=vp, clear=False)
+        ctx.disable(ctx.DEPTH_TEST)
 
     def _fovea_lighting(self, layout: FoveationLayout, rect):
         """The inset's lighting, drawn into the target's rectangle and blended by the layout weight."""
