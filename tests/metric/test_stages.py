@@ -56,3 +56,24 @@ def test_in_place_path_equals_the_autograd_path(fixation):
     graph = hdrvdp(tt, ref, **kw)                                # autograd path
     for k in ("P_map", "C_map", "Q", "C_max", "P_det"):
         torch.testing.assert_close(getattr(graph, k).detach(), getattr(plain, k), rtol=1e-10, atol=1e-12)
+
+
+@pytest.mark.parametrize("model", ["simple", "exact"])
+def test_band_factor_maps_equal_eq3_on_the_band_eccentricities(model):
+    # The pipeline's maps (torch, one M(e)/M(0) per band size, in place) against the plain NumPy
+    # route: band_eccentricity, then foveation_factor (Swafford 2016, Eq. 3) per band.
+    from foveated.metric.foveation import band_eccentricity, foveation_factor, iter_factor_maps
+    from foveated.vision import get_display
+
+    H, W = 54, 96
+    sizes = [(54, 96), (54, 96), (27, 48), (14, 24), (7, 12)]
+    fix = np.array([[10.0, 20.0], [80.5, 3.0]])
+    disp = get_display("acer-cb280hk").resized(W, H)
+    got = list(iter_factor_maps(fix, H, W, sizes, ppd=30.0, alpha=2.45, cmf="horton1991", display=disp,
+                                model=model, dtype=torch.float64, device="cpu"))
+    assert len(got) == len(sizes) - 1                      # every band but the base band
+    for b, ((h, w), F_b) in enumerate(zip(sizes[:-1], got, strict=True), start=1):
+        e = band_eccentricity(fix, H, W, h, w, ppd=30.0, display=disp, model=model)
+        want = foveation_factor(e, b, 2.45, "horton1991")[:, None]
+        assert F_b.shape == want.shape
+        np.testing.assert_allclose(F_b.numpy(), want, rtol=1e-12, atol=1e-15)

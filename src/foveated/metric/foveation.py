@@ -74,11 +74,16 @@ def band_eccentricity(fixations: np.ndarray, H: int, W: int, h_b: int, w_b: int,
     return out
 
 
+def _eq3_exponent(b: int, alpha: float) -> float:
+    """The exponent ``1 + alpha (1 - S_b)`` of Swafford 2016, Eq. 3, band scale ``S_b = 2^-(b-1)``."""
+    S_b = 2.0 ** -(b - 1)
+    return 1.0 + alpha * (1.0 - S_b)
+
+
 def foveation_factor(ecc_deg: np.ndarray, b: int, alpha: float, cmf="dougherty2003-v1") -> np.ndarray:
     """``F_b(e)`` of Swafford 2016, Eq. 3 for band ``b`` (1-based)."""
-    S_b = 2.0 ** -(b - 1)
     rel = get_cmf(cmf).relative(ecc_deg)                        # M(e) / M(0)
-    return 1.0 - (1.0 - rel) ** (1.0 + alpha * (1.0 - S_b))      # Swafford 2016, Eq. 3
+    return 1.0 - (1.0 - rel) ** _eq3_exponent(b, alpha)         # Swafford 2016, Eq. 3
 
 
 def _relative_cmf_simple(fixations, H, W, h_b, w_b, *, ppd, cmf, device) -> torch.Tensor:
@@ -113,9 +118,8 @@ def iter_factor_maps(fixations, H, W, band_sizes, *, ppd, alpha, cmf, display, m
                 e = band_eccentricity(fixations, H, W, h_b, w_b, ppd=ppd, display=display, model=model)
                 rel = torch.as_tensor(get_cmf(cmf).relative(e), dtype=torch.float64, device=device)
             rel_size = (h_b, w_b)
-        S_b = 2.0 ** -(b - 1)
         # Swafford 2016, Eq. 3: F_b = 1 - (1 - M(e)/M(0))^(1 + alpha (1 - S_b)), as foveation_factor
-        F_b = torch.sub(1.0, rel).pow_(1.0 + alpha * (1.0 - S_b)).neg_().add_(1.0)
+        F_b = torch.sub(1.0, rel).pow_(_eq3_exponent(b, alpha)).neg_().add_(1.0)
         yield F_b.to(dtype)[:, None]
         del F_b
 

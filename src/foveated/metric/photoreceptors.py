@@ -61,17 +61,16 @@ def jnd_tables_cached(csf_sa: tuple, csf_sr_par: tuple, rod_sensitivity: float, 
 
 
 def apply_lut(x: torch.Tensor, lut: torch.Tensor, origin: float, step: float, *,
-              slope: torch.Tensor | None = None, inplace: bool = False) -> torch.Tensor:
+              inplace: bool = False) -> torch.Tensor:
     """Piecewise-linear lookup of ``log10(x)`` in an equally spaced table (x clamped to its range).
 
-    ``slope`` (``lut[1:] - lut[:-1]``, computed when not given) saves one gather per element.
-    With ``inplace`` (no gradient) ``x`` itself is overwritten by the result and returned;
+    The table's slopes are gathered with its values (one gather per element instead of two
+    of ``lut``). With ``inplace`` (no gradient) ``x`` itself is overwritten by the result and returned;
     otherwise ``x`` is not modified. The gathers use 32-bit indices (``index_select``), several
     times faster on the CPU than ``take`` with 64-bit ones.
     """
     n = lut.shape[0]
-    if slope is None:
-        slope = lut[1:] - lut[:-1]
+    slope = lut[1:] - lut[:-1]
     lo, hi = 10.0 ** origin, 10.0 ** (origin + step * (n - 1))
     if inplace:
         idx = x.clamp_(lo, hi).log10_().sub_(origin).div_(step)
